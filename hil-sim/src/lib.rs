@@ -1,0 +1,1 @@
+//! The emulated controller and marionette (filled by the device-side and marionette issues).

@@ -1,0 +1,4 @@
+//! The marionette host: Gaussian HMMs, the incremental concept learner of Hajimirsadeghi et al. (ACML 2010),
+//! demonstration data and its features, and cross-validated evaluation with reports.
+//!
+//! `main.rs` only parses arguments and calls into these modules.
