@@ -2,3 +2,8 @@
 //! demonstration data and its features, and cross-validated evaluation with reports.
 //!
 //! `main.rs` only parses arguments and calls into these modules.
+
+// Index loops read like the formulas they implement (Rabiner's recursions, triangular products).
+#![allow(clippy::needless_range_loop)]
+
+pub mod hmm;

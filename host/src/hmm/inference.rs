@@ -1,0 +1,270 @@
+//! Forward, backward, posteriors and Viterbi.
+//!
+//! Scoring is the scaled forward pass with the per-frame maximum log-density subtracted before
+//! exponentiating: `α̂_t(j) ∝ (Σ_i α̂_{t−1}(i) a_ij) · exp(log b_j(o_t) − m_t)`. Where that product still
+//! underflows (a frame far from every reachable state), the frame is redone in the log domain, so a finite
+//! input always gives a finite log-likelihood. The firmware's streaming scorer runs the same recursion in f32.
+
+use super::{GaussianHmm, Sequence};
+
+/// A frame whose scaled mass falls below this is recomputed in the log domain.
+const UNDERFLOW: f64 = 1e-200;
+
+/// The result of a full forward pass.
+#[derive(Clone, Debug)]
+pub struct Forward {
+    /// Normalised forward variables, row-major `T x n` (each row sums to 1).
+    pub alpha: Vec<f64>,
+    /// `log P(o_t | o_1..o_{t−1})` per frame; their sum is the log-likelihood.
+    pub log_scale: Vec<f64>,
+    /// The shift `m_t` used at each frame (the largest log-density over states that can be occupied).
+    pub shift: Vec<f64>,
+}
+
+impl Forward {
+    /// `log P(x | λ)`.
+    pub fn log_likelihood(&self) -> f64 {
+        self.log_scale.iter().sum()
+    }
+}
+
+/// One forward step: from the predicted distribution `pred` and the frame's log-densities, writes the
+/// normalised `alpha` and returns `(log scale, shift)`.
+#[inline]
+fn step(pred: &[f64], logb: &[f64], alpha: &mut [f64]) -> (f64, f64) {
+    let mut m = f64::NEG_INFINITY;
+    for (p, &l) in pred.iter().zip(logb) {
+        if *p > 0.0 && l > m {
+            m = l;
+        }
+    }
+    let mut c = 0.0;
+    for ((a, p), &l) in alpha.iter_mut().zip(pred).zip(logb) {
+        // States that cannot be occupied (p = 0) may have l > m: cap the exponent so that 0 · ∞ never occurs.
+        *a = p * (l - m).min(0.0).exp();
+        c += *a;
+    }
+    if c < UNDERFLOW {
+        // Log-domain redo of this frame: l_j = ln pred_j + log b_j, shifted by their maximum.
+        let mut lm = f64::NEG_INFINITY;
+        for (a, (p, &l)) in alpha.iter_mut().zip(pred.iter().zip(logb)) {
+            *a = if *p > 0.0 {
+                p.ln() + l
+            } else {
+                f64::NEG_INFINITY
+            };
+            lm = lm.max(*a);
+        }
+        c = 0.0;
+        for a in alpha.iter_mut() {
+            *a = (*a - lm).exp();
+            c += *a;
+        }
+        m = lm;
+    }
+    let inv = 1.0 / c;
+    for a in alpha.iter_mut() {
+        *a *= inv;
+    }
+    (m + c.ln(), m)
+}
+
+/// `pred_j = Σ_i alpha_i a_ij`.
+#[inline]
+fn predict(alpha: &[f64], trans: &[f64], pred: &mut [f64]) {
+    let n = alpha.len();
+    pred.iter_mut().for_each(|p| *p = 0.0);
+    for (i, &a) in alpha.iter().enumerate() {
+        if a == 0.0 {
+            continue;
+        }
+        for (p, &t) in pred.iter_mut().zip(&trans[i * n..(i + 1) * n]) {
+            *p += a * t;
+        }
+    }
+}
+
+/// `log P(x | λ)` without storing the forward variables (the scoring hot path). An empty sequence has
+/// likelihood 1.
+pub fn log_likelihood(hmm: &GaussianHmm, x: &Sequence) -> f64 {
+    let n = hmm.n_states();
+    let mut buf = vec![0.0; 3 * n];
+    let (alpha, rest) = buf.split_at_mut(n);
+    let (pred, logb) = rest.split_at_mut(n);
+    pred.copy_from_slice(hmm.start());
+    let mut ll = 0.0;
+    for (t, o) in x.frames().enumerate() {
+        if t > 0 {
+            predict(alpha, hmm.trans(), pred);
+        }
+        for (l, g) in logb.iter_mut().zip(hmm.states()) {
+            *l = g.log_density(o);
+        }
+        ll += step(pred, logb, alpha).0;
+    }
+    ll
+}
+
+/// The full forward pass over precomputed log-emissions (`T x n`, from [`GaussianHmm::log_emissions`]).
+pub fn forward(hmm: &GaussianHmm, log_b: &[f64]) -> Forward {
+    let n = hmm.n_states();
+    let t_len = log_b.len() / n;
+    let mut alpha = vec![0.0; t_len * n];
+    let mut log_scale = Vec::with_capacity(t_len);
+    let mut shift = Vec::with_capacity(t_len);
+    let mut pred = hmm.start().to_vec();
+    for t in 0..t_len {
+        if t > 0 {
+            let (done, rest) = alpha.split_at_mut(t * n);
+            predict(&done[(t - 1) * n..], hmm.trans(), &mut pred);
+            let (ls, m) = step(&pred, &log_b[t * n..(t + 1) * n], &mut rest[..n]);
+            log_scale.push(ls);
+            shift.push(m);
+        } else {
+            let (ls, m) = step(&pred, &log_b[..n], &mut alpha[..n]);
+            log_scale.push(ls);
+            shift.push(m);
+        }
+    }
+    Forward {
+        alpha,
+        log_scale,
+        shift,
+    }
+}
+
+/// `exp(log b_j(o_t) − m_t)`, capped at 1 for states the forward pass could not reach.
+#[inline]
+pub(crate) fn shifted_emissions(log_b: &[f64], shift: f64, out: &mut [f64]) {
+    for (e, &l) in out.iter_mut().zip(log_b) {
+        *e = (l - shift).min(0.0).exp();
+    }
+}
+
+/// The backward variables, each frame rescaled to a maximum of 1 (posteriors renormalise per frame, so
+/// the scale is free). A frame whose values underflow is redone in the log domain.
+pub fn backward(hmm: &GaussianHmm, log_b: &[f64], fwd: &Forward) -> Vec<f64> {
+    let n = hmm.n_states();
+    let t_len = log_b.len() / n;
+    let mut beta = vec![0.0; t_len * n];
+    if t_len == 0 {
+        return beta;
+    }
+    beta[(t_len - 1) * n..].iter_mut().for_each(|b| *b = 1.0);
+    let mut w = vec![0.0; n];
+    let trans = hmm.trans();
+    for t in (0..t_len - 1).rev() {
+        let (now, next) = beta.split_at_mut((t + 1) * n);
+        let now = &mut now[t * n..];
+        let next = &next[..n];
+        shifted_emissions(&log_b[(t + 1) * n..(t + 2) * n], fwd.shift[t + 1], &mut w);
+        for (wj, b) in w.iter_mut().zip(next) {
+            *wj *= b;
+        }
+        let mut top = 0.0f64;
+        for (i, b) in now.iter_mut().enumerate() {
+            *b = trans[i * n..(i + 1) * n]
+                .iter()
+                .zip(&w)
+                .map(|(a, w)| a * w)
+                .sum();
+            top = top.max(*b);
+        }
+        if top < UNDERFLOW {
+            let lw: Vec<f64> = (0..n)
+                .map(|j| log_b[(t + 1) * n + j] + next[j].ln())
+                .collect();
+            let mut lm = f64::NEG_INFINITY;
+            for (i, b) in now.iter_mut().enumerate() {
+                *b = log_sum_exp(
+                    trans[i * n..(i + 1) * n]
+                        .iter()
+                        .zip(&lw)
+                        .map(|(a, l)| a.ln() + l),
+                );
+                lm = lm.max(*b);
+            }
+            top = 1.0;
+            for b in now.iter_mut() {
+                *b = if lm.is_finite() { (*b - lm).exp() } else { 0.0 };
+            }
+        }
+        if top > 0.0 {
+            now.iter_mut().for_each(|b| *b /= top);
+        }
+    }
+    beta
+}
+
+fn log_sum_exp(it: impl Iterator<Item = f64> + Clone) -> f64 {
+    let m = it.clone().fold(f64::NEG_INFINITY, f64::max);
+    if !m.is_finite() {
+        return m;
+    }
+    m + it.map(|v| (v - m).exp()).sum::<f64>().ln()
+}
+
+/// State posteriors `γ_t(i) = P(q_t = i | x)`, row-major `T x n`.
+pub fn posteriors(hmm: &GaussianHmm, x: &Sequence) -> Vec<f64> {
+    let log_b = hmm.log_emissions(x);
+    let fwd = forward(hmm, &log_b);
+    let beta = backward(hmm, &log_b, &fwd);
+    gamma(hmm.n_states(), &fwd.alpha, &beta)
+}
+
+/// `γ = α̂ β̂`, renormalised per frame (falling back to `α̂` where the product vanishes).
+pub(crate) fn gamma(n: usize, alpha: &[f64], beta: &[f64]) -> Vec<f64> {
+    let mut g: Vec<f64> = alpha.iter().zip(beta).map(|(a, b)| a * b).collect();
+    for (row, a) in g.chunks_mut(n).zip(alpha.chunks(n)) {
+        let s: f64 = row.iter().sum();
+        if s > 0.0 && s.is_finite() {
+            row.iter_mut().for_each(|v| *v /= s);
+        } else {
+            row.copy_from_slice(a);
+        }
+    }
+    g
+}
+
+/// The most likely state path and its joint log-probability `log P(x, q* | λ)`.
+pub fn viterbi(hmm: &GaussianHmm, x: &Sequence) -> (Vec<usize>, f64) {
+    let n = hmm.n_states();
+    let t_len = x.len();
+    if t_len == 0 {
+        return (Vec::new(), 0.0);
+    }
+    let log_b = hmm.log_emissions(x);
+    let log_a: Vec<f64> = hmm.trans().iter().map(|a| a.ln()).collect();
+    let mut delta: Vec<f64> = hmm
+        .start()
+        .iter()
+        .zip(&log_b[..n])
+        .map(|(p, b)| p.ln() + b)
+        .collect();
+    let mut back = vec![0usize; t_len * n];
+    let mut next = vec![0.0; n];
+    for t in 1..t_len {
+        for j in 0..n {
+            let (best, arg) = (0..n).map(|i| (delta[i] + log_a[i * n + j], i)).fold(
+                (f64::NEG_INFINITY, 0),
+                |acc, v| if v.0 > acc.0 { v } else { acc },
+            );
+            next[j] = best + log_b[t * n + j];
+            back[t * n + j] = arg;
+        }
+        std::mem::swap(&mut delta, &mut next);
+    }
+    let (mut best, mut state) = (f64::NEG_INFINITY, 0);
+    for (j, &d) in delta.iter().enumerate() {
+        if d > best {
+            best = d;
+            state = j;
+        }
+    }
+    let mut path = vec![0; t_len];
+    for t in (0..t_len).rev() {
+        path[t] = state;
+        state = back[t * n + state];
+    }
+    (path, best)
+}

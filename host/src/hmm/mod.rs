@@ -1,0 +1,179 @@
+//! Continuous-density hidden Markov models with full-covariance Gaussian emissions.
+//!
+//! No registry crate does this (the `hmm` crates are discrete-observation only), so it is written here:
+//! - [`inference`]: forward (scaled, with per-frame max subtraction so cross-class scores never underflow),
+//!   backward, state posteriors and Viterbi, all over a precomputed log-emission matrix;
+//! - [`train`]: weighted multi-sequence Baum-Welch with a covariance prior, and its initialisations;
+//! - [`generate`]: seeded sampling, the Kulic pseudo-distance and motion generation.
+//!
+//! ```text
+//! let hmm = HmmConfig::default().fit(&[seq_a, seq_b], &[1.0, 2.0], &mut rng)?;
+//! let ll = hmm.log_likelihood(&seq_c);
+//! ```
+
+mod gaussian;
+pub mod generate;
+pub mod inference;
+mod kmeans;
+mod sequence;
+pub mod train;
+
+use serde::{Deserialize, Serialize};
+
+pub use gaussian::Gaussian;
+pub use sequence::Sequence;
+pub use train::{HmmConfig, Init, Topology, TrainReport};
+
+/// What can go wrong building or training an HMM.
+#[derive(Debug, thiserror::Error, PartialEq)]
+pub enum HmmError {
+    /// Shapes that do not fit together (dimensions, state counts, lengths).
+    #[error("shape mismatch: {0}")]
+    Shape(String),
+    /// A NaN or infinity where a finite number is needed.
+    #[error("non-finite values in {0}")]
+    NotFinite(&'static str),
+    /// A covariance that cannot be factored.
+    #[error("covariance is not positive definite: {0}")]
+    NotPositiveDefinite(String),
+    /// Training was given nothing to learn from.
+    #[error("no training frames (every sequence is empty or has zero weight)")]
+    NoData,
+    /// A parameter outside its range.
+    #[error("invalid parameter {name} = {value}: {why}")]
+    BadParam {
+        /// The parameter's name.
+        name: &'static str,
+        /// Its value, printed.
+        value: String,
+        /// What it must be.
+        why: &'static str,
+    },
+}
+
+/// A hidden Markov model with Gaussian emissions.
+///
+/// Probabilities are kept linear (`start`, `trans`, row-major `n x n`); scoring works on log-densities that
+/// are shifted per frame, so nothing underflows.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct GaussianHmm {
+    start: Vec<f64>,
+    trans: Vec<f64>,
+    states: Vec<Gaussian>,
+    /// Mean number of frames each state occupied per training sequence (motion generation's durations).
+    occupancy: Vec<f64>,
+}
+
+impl GaussianHmm {
+    /// Assembles a model, checking that `start` and every row of `trans` are distributions.
+    pub fn new(
+        start: Vec<f64>,
+        trans: Vec<f64>,
+        states: Vec<Gaussian>,
+        occupancy: Vec<f64>,
+    ) -> Result<Self, HmmError> {
+        let n = states.len();
+        if n == 0 {
+            return Err(HmmError::Shape("an HMM needs at least one state".into()));
+        }
+        if start.len() != n || trans.len() != n * n || occupancy.len() != n {
+            return Err(HmmError::Shape(format!(
+                "{n} states need {n} start, {} transition and {n} occupancy entries, got {}, {} and {}",
+                n * n,
+                start.len(),
+                trans.len(),
+                occupancy.len()
+            )));
+        }
+        let d = states[0].dim();
+        if let Some(s) = states.iter().position(|g| g.dim() != d) {
+            return Err(HmmError::Shape(format!(
+                "state {s} has dimension {} but state 0 has {d}",
+                states[s].dim()
+            )));
+        }
+        if start
+            .iter()
+            .chain(&trans)
+            .chain(&occupancy)
+            .any(|p| !p.is_finite() || *p < 0.0)
+        {
+            return Err(HmmError::NotFinite(
+                "start, transition or occupancy values (or negative)",
+            ));
+        }
+        let check = |what: &'static str, row: &[f64]| {
+            let s: f64 = row.iter().sum();
+            if (s - 1.0).abs() > 1e-6 {
+                Err(HmmError::BadParam {
+                    name: what,
+                    value: format!("{row:?} (sum {s})"),
+                    why: "must sum to 1",
+                })
+            } else {
+                Ok(())
+            }
+        };
+        check("start", &start)?;
+        for row in trans.chunks(n) {
+            check("transition row", row)?;
+        }
+        Ok(GaussianHmm {
+            start,
+            trans,
+            states,
+            occupancy,
+        })
+    }
+
+    /// Number of hidden states.
+    pub fn n_states(&self) -> usize {
+        self.states.len()
+    }
+
+    /// Dimension of the observations.
+    pub fn dim(&self) -> usize {
+        self.states[0].dim()
+    }
+
+    /// Initial state distribution.
+    pub fn start(&self) -> &[f64] {
+        &self.start
+    }
+
+    /// Transition matrix, row-major.
+    pub fn trans(&self) -> &[f64] {
+        &self.trans
+    }
+
+    /// The emission density of each state.
+    pub fn states(&self) -> &[Gaussian] {
+        &self.states
+    }
+
+    /// Mean frames per state per training sequence.
+    pub fn occupancy(&self) -> &[f64] {
+        &self.occupancy
+    }
+
+    /// `log P(x | λ)` by the forward algorithm; finite for every finite input.
+    pub fn log_likelihood(&self, x: &Sequence) -> f64 {
+        inference::log_likelihood(self, x)
+    }
+
+    /// The log-density of every state at every frame, row-major `T x n`.
+    pub fn log_emissions(&self, x: &Sequence) -> Vec<f64> {
+        let n = self.n_states();
+        let mut out = vec![0.0; x.len() * n];
+        for (t, row) in out.chunks_mut(n).enumerate() {
+            let o = x.frame(t);
+            for (j, g) in self.states.iter().enumerate() {
+                row[j] = g.log_density(o);
+            }
+        }
+        out
+    }
+}
+
+#[cfg(test)]
+mod tests;

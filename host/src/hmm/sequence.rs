@@ -1,0 +1,75 @@
+//! A sequence of feature frames.
+
+use serde::{Deserialize, Serialize};
+
+use super::HmmError;
+
+/// `T` frames of dimension `d`, stored row-major.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Sequence {
+    dim: usize,
+    data: Vec<f64>,
+}
+
+impl Sequence {
+    /// Wraps row-major data; fails when it is not a whole number of finite frames.
+    pub fn new(dim: usize, data: Vec<f64>) -> Result<Self, HmmError> {
+        if dim == 0 || !data.len().is_multiple_of(dim) {
+            return Err(HmmError::Shape(format!(
+                "{} values are not a whole number of frames of dimension {dim}",
+                data.len()
+            )));
+        }
+        if data.iter().any(|v| !v.is_finite()) {
+            return Err(HmmError::NotFinite("sequence frames"));
+        }
+        Ok(Sequence { dim, data })
+    }
+
+    /// Builds a sequence from frames of equal length.
+    pub fn from_frames<F: AsRef<[f64]>>(frames: &[F]) -> Result<Self, HmmError> {
+        let dim = frames.first().map(|f| f.as_ref().len()).unwrap_or(1);
+        let mut data = Vec::with_capacity(frames.len() * dim);
+        for (t, f) in frames.iter().enumerate() {
+            if f.as_ref().len() != dim {
+                return Err(HmmError::Shape(format!(
+                    "frame {t} has {} values, frame 0 has {dim}",
+                    f.as_ref().len()
+                )));
+            }
+            data.extend_from_slice(f.as_ref());
+        }
+        Sequence::new(dim, data)
+    }
+
+    /// Number of frames.
+    pub fn len(&self) -> usize {
+        self.data.len() / self.dim
+    }
+
+    /// True when there are no frames.
+    pub fn is_empty(&self) -> bool {
+        self.data.is_empty()
+    }
+
+    /// Frame dimension.
+    pub fn dim(&self) -> usize {
+        self.dim
+    }
+
+    /// Frame `t`.
+    #[inline]
+    pub fn frame(&self, t: usize) -> &[f64] {
+        &self.data[t * self.dim..(t + 1) * self.dim]
+    }
+
+    /// Iterates over the frames.
+    pub fn frames(&self) -> impl Iterator<Item = &[f64]> {
+        self.data.chunks(self.dim)
+    }
+
+    /// The raw row-major values.
+    pub fn as_slice(&self) -> &[f64] {
+        &self.data
+    }
+}
