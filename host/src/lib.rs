@@ -6,4 +6,6 @@
 // Index loops read like the formulas they implement (Rabiner's recursions, triangular products).
 #![allow(clippy::needless_range_loop)]
 
+pub mod data;
+pub mod fsutil;
 pub mod hmm;
