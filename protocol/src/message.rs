@@ -1,0 +1,318 @@
+//! Every message between host and device, as serde types encoded with postcard.
+//!
+//! The host sends a [`Request`], the device answers with a [`Response`]. Each request gets exactly one
+//! reply except [`Request::Frame`], which is answered only when a best-guess report is due or the frame is
+//! refused (feature frames stream at the camera's rate; an ack per frame would double the traffic).
+//!
+//! Variant order is part of the wire format (postcard encodes the variant index): append, never reorder.
+
+use heapless::{String, Vec};
+use serde::{Deserialize, Serialize};
+
+use crate::table::TableError;
+use crate::{MAX_CHUNK, MAX_DIM, MAX_NAME, MAX_RANKING};
+
+/// A message from the host to the device.
+// Variants stay inline: the device has no allocator to box the large ones.
+#[allow(clippy::large_enum_variant)]
+#[derive(Serialize, Deserialize, Debug, Clone, PartialEq)]
+pub enum Request {
+    /// Opens a session; answered by [`Response::Hello`] or a [`WireError::VersionMismatch`].
+    Hello(Hello),
+    /// Asks which table of this kind is active; answered by [`Response::TableStatus`].
+    TableStatus(TableKind),
+    /// Starts an upload into the inactive slot (erases it); answered by [`Response::Received`].
+    TableBegin(TableBegin),
+    /// Appends bytes to the upload, in order; answered by [`Response::Received`].
+    TableChunk(TableChunk),
+    /// Checks the uploaded bytes (length, CRC, structure) without activating them.
+    TableVerify(TableKind),
+    /// Verifies and then activates the upload; the previous table stays active on any error.
+    TableActivate(TableKind),
+    /// Starts scoring a demonstration against every loaded model; answered by [`Response::Ok`].
+    DemoBegin(DemoBegin),
+    /// One feature frame of the demonstration; answered only by a due [`Response::Guess`] or an error.
+    Frame(FeatureFrame),
+    /// Ends the demonstration; answered by [`Response::Ranking`].
+    DemoEnd,
+    /// Plays the motor program of a concept; answered by [`Response::Ok`].
+    Play(Play),
+    /// Stops motion at once (the strings hold where they are); answered by [`Response::Ok`].
+    Stop,
+}
+
+/// A message from the device to the host.
+#[allow(clippy::large_enum_variant)]
+#[derive(Serialize, Deserialize, Debug, Clone, PartialEq)]
+pub enum Response {
+    /// The device's identity and capacities. Deterministic: the same device always sends the same bytes.
+    Hello(HelloReply),
+    /// The request was carried out.
+    Ok,
+    /// The state of a table kind's slots.
+    TableStatus(TableStatus),
+    /// The upload holds this many bytes; the next chunk must start at `next_offset`.
+    Received {
+        /// Bytes received so far, which is the offset the next chunk must have.
+        next_offset: u32,
+    },
+    /// Early report while a demonstration is still coming in.
+    Guess(BestGuess),
+    /// Final result of a demonstration: every loaded model, best first.
+    Ranking(Ranking),
+    /// The request was refused; nothing stored was changed.
+    Error(WireError),
+}
+
+/// The host's opening message.
+#[derive(Serialize, Deserialize, Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Hello {
+    /// The protocol version the host speaks ([`crate::PROTOCOL_VERSION`]).
+    pub protocol_version: u16,
+}
+
+/// The device's answer to [`Hello`].
+#[derive(Serialize, Deserialize, Debug, Clone, PartialEq, Eq)]
+pub struct HelloReply {
+    /// The protocol version the device speaks.
+    pub protocol_version: u16,
+    /// Firmware version as (major, minor, patch).
+    pub firmware_version: (u8, u8, u8),
+    /// What the device can hold.
+    pub capacities: Capacities,
+}
+
+/// What a device can hold; a host must not send more.
+#[derive(Serialize, Deserialize, Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Capacities {
+    /// Models (LTM prototypes plus WM exemplars) in one model table.
+    pub max_models: u16,
+    /// States per model.
+    pub max_states: u8,
+    /// Feature dimension.
+    pub max_dim: u8,
+    /// Servo channels.
+    pub channels: u8,
+    /// Motor programs (concepts) in one motor table.
+    pub max_programs: u16,
+    /// Bytes of the largest model table a slot can take.
+    pub max_model_table: u32,
+    /// Bytes of the largest motor table a slot can take.
+    pub max_motor_table: u32,
+    /// Largest packet (header + body + CRC) the device accepts.
+    pub max_packet: u16,
+}
+
+/// Which table a request is about.
+#[derive(Serialize, Deserialize, Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum TableKind {
+    /// HMMs for the scorer.
+    Models,
+    /// Servo keyframes for the player.
+    Motor,
+}
+
+/// Starts an upload.
+#[derive(Serialize, Deserialize, Debug, Clone, Copy, PartialEq, Eq)]
+pub struct TableBegin {
+    /// Which table.
+    pub kind: TableKind,
+    /// Total length of the table in bytes.
+    pub len: u32,
+    /// CRC-32 (ISO-HDLC, as zlib's `crc32`) of the whole table.
+    pub crc: u32,
+}
+
+/// A piece of a table upload.
+#[derive(Serialize, Deserialize, Debug, Clone, PartialEq, Eq)]
+pub struct TableChunk {
+    /// Which table.
+    pub kind: TableKind,
+    /// Offset of `data` in the table; must equal the bytes received so far.
+    pub offset: u32,
+    /// The bytes, at most [`MAX_CHUNK`].
+    pub data: Vec<u8, MAX_CHUNK>,
+}
+
+/// The state of a table kind.
+#[derive(Serialize, Deserialize, Debug, Clone, Copy, PartialEq, Eq)]
+pub struct TableStatus {
+    /// Which table.
+    pub kind: TableKind,
+    /// The active table, if any.
+    pub active: Option<ActiveTable>,
+}
+
+/// Identity of an active table.
+#[derive(Serialize, Deserialize, Debug, Clone, Copy, PartialEq, Eq)]
+pub struct ActiveTable {
+    /// Sequence number of its slot (grows by one per activation).
+    pub sequence: u32,
+    /// Length in bytes.
+    pub len: u32,
+    /// CRC-32 of its bytes.
+    pub crc: u32,
+    /// Models or programs it holds.
+    pub count: u16,
+}
+
+/// Starts a demonstration.
+#[derive(Serialize, Deserialize, Debug, Clone, Copy, PartialEq, Eq)]
+pub struct DemoBegin {
+    /// Feature dimension of the frames to come; must match the models.
+    pub dim: u8,
+    /// Send a [`BestGuess`] every this many frames; 0 for none.
+    pub report_every: u16,
+}
+
+/// One feature vector.
+#[derive(Serialize, Deserialize, Debug, Clone, PartialEq)]
+pub struct FeatureFrame {
+    /// The features, as many as [`DemoBegin::dim`].
+    pub values: Vec<f32, MAX_DIM>,
+}
+
+/// Kind of a model, as the learner keeps them.
+#[derive(Serialize, Deserialize, Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum ModelKind {
+    /// A prototype in long-term memory.
+    Prototype,
+    /// An exemplar in working memory.
+    Exemplar,
+}
+
+/// The model leading so far.
+#[derive(Serialize, Deserialize, Debug, Clone, PartialEq)]
+pub struct BestGuess {
+    /// Frames scored so far.
+    pub frames: u32,
+    /// The leading model.
+    pub score: Score,
+    /// Its concept's name.
+    pub name: String<MAX_NAME>,
+}
+
+/// The log-likelihood of one model.
+#[derive(Serialize, Deserialize, Debug, Clone, Copy, PartialEq)]
+pub struct Score {
+    /// Model id.
+    pub model_id: u16,
+    /// Model kind.
+    pub kind: ModelKind,
+    /// Concept the model belongs to.
+    pub concept_id: u16,
+    /// log P(frames | model), natural log.
+    pub log_likelihood: f32,
+}
+
+/// Every loaded model, best first (ties: lower model id first).
+#[derive(Serialize, Deserialize, Debug, Clone, PartialEq)]
+pub struct Ranking {
+    /// Frames scored.
+    pub frames: u32,
+    /// The best model's concept name (empty when no model is loaded).
+    pub best_name: String<MAX_NAME>,
+    /// The scores.
+    pub scores: Vec<Score, MAX_RANKING>,
+}
+
+/// Plays a concept.
+#[derive(Serialize, Deserialize, Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Play {
+    /// The concept whose motor program to play.
+    pub concept_id: u16,
+}
+
+/// Why a request was refused. Carries the values involved so the message can say what was wrong.
+#[derive(Serialize, Deserialize, Debug, Clone, Copy, PartialEq)]
+pub enum WireError {
+    /// The peers speak different protocol versions; this variant's encoding never changes.
+    VersionMismatch {
+        /// Version of the device.
+        device: u16,
+        /// Version the host sent.
+        host: u16,
+    },
+    /// A frame arrived damaged (bad COBS, CRC or body) and was dropped.
+    BadFrame,
+    /// The request makes no sense now (a frame outside a demonstration, a chunk without a begin).
+    Unexpected,
+    /// The table is larger than a slot.
+    TableTooLarge {
+        /// Announced length.
+        len: u32,
+        /// Slot capacity.
+        max: u32,
+    },
+    /// A chunk's offset is not the bytes received so far.
+    ChunkOffset {
+        /// Expected offset.
+        expected: u32,
+        /// Offset of the chunk.
+        got: u32,
+    },
+    /// A chunk would go past the announced length.
+    ChunkOverrun {
+        /// Announced length.
+        len: u32,
+        /// Where the chunk would end.
+        end: u32,
+    },
+    /// The upload is not complete.
+    Incomplete {
+        /// Bytes received.
+        received: u32,
+        /// Announced length.
+        len: u32,
+    },
+    /// The uploaded bytes do not have the announced CRC.
+    TableCrc {
+        /// Announced CRC.
+        expected: u32,
+        /// CRC of the bytes in flash.
+        actual: u32,
+    },
+    /// The table is malformed.
+    Table(TableError),
+    /// No table of this kind is active.
+    NoTable(TableKind),
+    /// A frame or demo has the wrong dimension.
+    DimMismatch {
+        /// Dimension of the models or of the demo.
+        expected: u8,
+        /// Dimension received.
+        got: u8,
+    },
+    /// A feature value is NaN or infinite.
+    NonFinite,
+    /// No motor program for this concept.
+    UnknownConcept(u16),
+    /// The flash refused an operation.
+    Flash,
+}
+
+impl core::fmt::Display for WireError {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        match self {
+            Self::VersionMismatch { device, host } => write!(
+                f,
+                "protocol version mismatch: device speaks {device}, host sent {host}; update the older side"
+            ),
+            Self::BadFrame => write!(f, "a damaged frame was dropped"),
+            Self::Unexpected => write!(f, "request not valid in the device's current state"),
+            Self::TableTooLarge { len, max } => write!(f, "table of {len} bytes exceeds the slot's {max} bytes"),
+            Self::ChunkOffset { expected, got } => write!(f, "chunk at offset {got}, expected {expected}"),
+            Self::ChunkOverrun { len, end } => write!(f, "chunk ends at {end}, past the table's {len} bytes"),
+            Self::Incomplete { received, len } => write!(f, "upload incomplete: {received} of {len} bytes"),
+            Self::TableCrc { expected, actual } => {
+                write!(f, "table CRC is {actual:#010x}, announced {expected:#010x}")
+            }
+            Self::Table(e) => write!(f, "malformed table: {e}"),
+            Self::NoTable(kind) => write!(f, "no active {kind:?} table"),
+            Self::DimMismatch { expected, got } => write!(f, "dimension {got}, expected {expected}"),
+            Self::NonFinite => write!(f, "a feature value is NaN or infinite"),
+            Self::UnknownConcept(c) => write!(f, "no motor program for concept {c}"),
+            Self::Flash => write!(f, "flash operation failed"),
+        }
+    }
+}

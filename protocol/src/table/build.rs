@@ -1,0 +1,261 @@
+//! Writing tables (host side, and tests on both sides).
+
+use super::model::{packed, record_len};
+use super::{TableError, MAX_KEYFRAMES, MAX_MODELS, MAX_PROGRAMS, MAX_STATES};
+use super::{MODEL_MAGIC, MODEL_TABLE_VERSION, MOTOR_MAGIC, MOTOR_TABLE_VERSION};
+use crate::message::ModelKind;
+use crate::{CHANNELS, MAX_DIM, MAX_NAME};
+
+/// One model to write, in f32 as the device will read it.
+#[derive(Debug, Clone, Copy)]
+pub struct ModelSpec<'a> {
+    /// Model id, unique in the table.
+    pub id: u16,
+    /// Prototype or exemplar.
+    pub kind: ModelKind,
+    /// Concept id.
+    pub concept_id: u16,
+    /// Concept name, at most 16 bytes of UTF-8.
+    pub name: &'a str,
+    /// `ln pi`, `n` values.
+    pub log_init: &'a [f32],
+    /// `ln a`, row-major `n × n`.
+    pub log_trans: &'a [f32],
+    /// Means, row-major `n × d`.
+    pub means: &'a [f32],
+    /// Per state the packed lower-triangular `U` with `Sigma^-1 = U^T U`, `n × d(d+1)/2`.
+    pub chol: &'a [f32],
+    /// Per state `-0.5 d ln(2 pi) + sum ln U_ii`.
+    pub log_norm: &'a [f32],
+}
+
+/// One motor program to write.
+#[derive(Debug, Clone, Copy)]
+pub struct ProgramSpec<'a> {
+    /// Concept id, unique in the table.
+    pub concept_id: u16,
+    /// Keyframes per second (1..=200).
+    pub frame_rate_hz: u16,
+    /// Keyframes of pulse widths in µs.
+    pub keyframes: &'a [[u16; CHANNELS]],
+}
+
+impl ModelSpec<'_> {
+    fn shape(&self, index: u16) -> Result<(usize, usize), TableError> {
+        let n = self.log_init.len();
+        let d = self.means.len().checked_div(n).unwrap_or(0);
+        let ok = (1..=MAX_STATES).contains(&n)
+            && (1..=MAX_DIM).contains(&d)
+            && self.name.len() <= MAX_NAME
+            && self.log_trans.len() == n * n
+            && self.means.len() == n * d
+            && self.chol.len() == n * packed(d)
+            && self.log_norm.len() == n;
+        if ok {
+            Ok((n, d))
+        } else {
+            Err(TableError::BadField { index })
+        }
+    }
+}
+
+/// Bytes of the record of a model with `n` states in `d` dimensions.
+pub const fn model_record_len(n: usize, d: usize) -> usize {
+    record_len(n, d)
+}
+
+/// Bytes of the record of a motor program with `keyframes` keyframes.
+pub const fn motor_record_len(keyframes: usize) -> usize {
+    super::motor::record_len(keyframes)
+}
+
+struct Writer<'o> {
+    out: &'o mut [u8],
+    at: usize,
+}
+
+impl Writer<'_> {
+    fn put(&mut self, bytes: &[u8]) -> Result<(), TableError> {
+        let end = self.at + bytes.len();
+        let dst = self
+            .out
+            .get_mut(self.at..end)
+            .ok_or(TableError::Truncated {
+                needed: end as u32,
+                len: 0,
+            })?;
+        dst.copy_from_slice(bytes);
+        self.at = end;
+        Ok(())
+    }
+
+    fn f32s(&mut self, values: impl Iterator<Item = f32>) -> Result<(), TableError> {
+        values
+            .into_iter()
+            .try_for_each(|v| self.put(&v.to_le_bytes()))
+    }
+
+    fn header(&mut self, magic: &[u8; 4], version: u16, count: usize) -> Result<(), TableError> {
+        self.put(magic)?;
+        self.put(&version.to_le_bytes())?;
+        self.put(&(count as u16).to_le_bytes())?;
+        (0..count).try_for_each(|_| self.put(&[0; 4]))
+    }
+
+    fn set_offset(&mut self, i: usize) {
+        let at = (self.at as u32).to_le_bytes();
+        self.out[8 + 4 * i..12 + 4 * i].copy_from_slice(&at);
+    }
+}
+
+/// Writes a model table into `out`; returns its length. The linear transitions are `libm::expf` of the log
+/// ones, the same function the validator checks them with.
+pub fn write_model_table(models: &[ModelSpec<'_>], out: &mut [u8]) -> Result<usize, TableError> {
+    if models.len() > MAX_MODELS {
+        return Err(TableError::TooMany {
+            count: models.len() as u16,
+            max: MAX_MODELS as u16,
+        });
+    }
+    let mut w = Writer { out, at: 0 };
+    w.header(&MODEL_MAGIC, MODEL_TABLE_VERSION, models.len())?;
+    for (i, m) in models.iter().enumerate() {
+        let (n, d) = m.shape(i as u16)?;
+        w.set_offset(i);
+        let mut name = [0u8; MAX_NAME];
+        name[..m.name.len()].copy_from_slice(m.name.as_bytes());
+        w.put(&m.id.to_le_bytes())?;
+        w.put(&[m.kind as u8, n as u8])?;
+        w.put(&m.concept_id.to_le_bytes())?;
+        w.put(&[d as u8, m.name.len() as u8])?;
+        w.put(&name)?;
+        w.f32s(m.log_init.iter().copied())?;
+        w.f32s(m.log_trans.iter().copied())?;
+        w.f32s(m.log_trans.iter().map(|&l| libm::expf(l)))?;
+        w.f32s(m.means.iter().copied())?;
+        w.f32s(m.chol.iter().copied())?;
+        w.f32s(m.log_norm.iter().copied())?;
+    }
+    Ok(w.at)
+}
+
+/// Writes a motor table into `out`; returns its length.
+pub fn write_motor_table(
+    programs: &[ProgramSpec<'_>],
+    out: &mut [u8],
+) -> Result<usize, TableError> {
+    if programs.len() > MAX_PROGRAMS {
+        return Err(TableError::TooMany {
+            count: programs.len() as u16,
+            max: MAX_PROGRAMS as u16,
+        });
+    }
+    let mut w = Writer { out, at: 0 };
+    w.header(&MOTOR_MAGIC, MOTOR_TABLE_VERSION, programs.len())?;
+    for (i, p) in programs.iter().enumerate() {
+        if p.keyframes.is_empty() || p.keyframes.len() > MAX_KEYFRAMES {
+            return Err(TableError::BadField { index: i as u16 });
+        }
+        w.set_offset(i);
+        w.put(&p.concept_id.to_le_bytes())?;
+        w.put(&p.frame_rate_hz.to_le_bytes())?;
+        w.put(&(p.keyframes.len() as u16).to_le_bytes())?;
+        w.put(&[0, 0])?;
+        for k in p.keyframes {
+            k.iter().try_for_each(|us| w.put(&us.to_le_bytes()))?;
+        }
+    }
+    Ok(w.at)
+}
+
+#[cfg(feature = "std")]
+mod host {
+    use super::*;
+    use crate::message::{Request, TableBegin, TableChunk, TableKind};
+
+    /// A model table as a `Vec`.
+    pub fn model_table(models: &[ModelSpec<'_>]) -> Result<Vec<u8>, TableError> {
+        let len = 8 + models
+            .iter()
+            .map(|m| 4 + record_len(m.log_init.len(), MAX_DIM))
+            .sum::<usize>();
+        let mut out = vec![0; len];
+        let n = write_model_table(models, &mut out)?;
+        out.truncate(n);
+        Ok(out)
+    }
+
+    /// A motor table as a `Vec`.
+    pub fn motor_table(programs: &[ProgramSpec<'_>]) -> Result<Vec<u8>, TableError> {
+        let len = 8 + programs
+            .iter()
+            .map(|p| 4 + super::motor_record_len(p.keyframes.len()))
+            .sum::<usize>();
+        let mut out = vec![0; len];
+        let n = write_motor_table(programs, &mut out)?;
+        out.truncate(n);
+        Ok(out)
+    }
+
+    /// The requests that upload `table`: a begin, chunks of at most `MAX_CHUNK` bytes, then an activate.
+    pub fn table_chunks(kind: TableKind, table: &[u8]) -> Vec<Request> {
+        let mut out = vec![Request::TableBegin(TableBegin {
+            kind,
+            len: table.len() as u32,
+            crc: crate::crc32(table),
+        })];
+        for (i, chunk) in table.chunks(crate::MAX_CHUNK).enumerate() {
+            let data = heapless::Vec::from_slice(chunk).expect("chunks are at most MAX_CHUNK");
+            out.push(Request::TableChunk(TableChunk {
+                kind,
+                offset: (i * crate::MAX_CHUNK) as u32,
+                data,
+            }));
+        }
+        out.push(Request::TableActivate(kind));
+        out
+    }
+
+    /// From a covariance (row-major `d × d`, f64), the packed lower-triangular `U = L^-1` (`Sigma = L L^T`,
+    /// so `Sigma^-1 = U^T U`) and the log normaliser `-0.5 d ln(2 pi) + sum ln U_ii`.
+    /// `None` when the matrix is not symmetric positive-definite.
+    pub fn precision_factor(cov: &[f64], d: usize) -> Option<(Vec<f64>, f64)> {
+        if d == 0 || cov.len() != d * d {
+            return None;
+        }
+        let mut l = vec![0.0; d * d];
+        for i in 0..d {
+            for j in 0..=i {
+                let s: f64 =
+                    cov[i * d + j] - (0..j).map(|k| l[i * d + k] * l[j * d + k]).sum::<f64>();
+                if i == j {
+                    if s <= 0.0 || !s.is_finite() {
+                        return None;
+                    }
+                    l[i * d + i] = s.sqrt();
+                } else {
+                    l[i * d + j] = s / l[j * d + j];
+                }
+            }
+        }
+        // U = L^-1 by forward substitution, column by column.
+        let mut u = vec![0.0; d * d];
+        for c in 0..d {
+            for r in c..d {
+                let rhs = if r == c { 1.0 } else { 0.0 };
+                let s: f64 = rhs - (c..r).map(|k| l[r * d + k] * u[k * d + c]).sum::<f64>();
+                u[r * d + c] = s / l[r * d + r];
+            }
+        }
+        let packed_u: Vec<f64> = (0..d)
+            .flat_map(|r| (0..=r).map(move |c| (r, c)))
+            .map(|(r, c)| u[r * d + c])
+            .collect();
+        let log_norm = -0.5 * d as f64 * (2.0 * std::f64::consts::PI).ln()
+            + (0..d).map(|i| u[i * d + i].ln()).sum::<f64>();
+        Some((packed_u, log_norm))
+    }
+}
+
+#[cfg(feature = "std")]
+pub use host::{model_table, motor_table, precision_factor, table_chunks};

@@ -1,0 +1,245 @@
+//! The model table: every HMM the scorer runs, read in place.
+
+use super::{open_header, record, u16_at, F32s, TableError, MAX_MODELS, MAX_STATES};
+use crate::message::ModelKind;
+use crate::{MAX_DIM, MAX_NAME};
+
+/// First bytes of a model table.
+pub const MODEL_MAGIC: [u8; 4] = *b"MMDL";
+/// Model table format version.
+pub const MODEL_TABLE_VERSION: u16 = 1;
+/// Bytes of a model record before its arrays.
+pub const MODEL_RECORD_HEADER: usize = 24;
+
+/// `-0.5 * ln(2 pi)`, the per-dimension part of a Gaussian's log normaliser.
+const HALF_LN_2PI: f32 = 0.918_938_5;
+
+/// A model table over bytes (in flash, or a host buffer).
+#[derive(Debug, Clone, Copy)]
+pub struct ModelTable<'a> {
+    bytes: &'a [u8],
+    count: u16,
+}
+
+/// One HMM of a model table. Emissions are Gaussians given by their mean and the lower-triangular `U` with
+/// `Sigma^-1 = U^T U`, so that `log b_j(x) = log_norm_j - 0.5 * ||U_j (x - mu_j)||^2`.
+#[derive(Debug, Clone, Copy)]
+pub struct ModelView<'a> {
+    /// Model id (unique in the table).
+    pub id: u16,
+    /// Prototype (LTM) or exemplar (WM).
+    pub kind: ModelKind,
+    /// Concept the model belongs to.
+    pub concept_id: u16,
+    /// The concept's name (UTF-8, at most 16 bytes).
+    pub name: &'a str,
+    /// Number of states `n`.
+    pub n_states: usize,
+    /// Feature dimension `d`.
+    pub dim: usize,
+    /// `ln pi_j`, `n` values.
+    pub log_init: F32s<'a>,
+    /// `ln a_ij`, row-major `n × n` (row = from).
+    pub log_trans: F32s<'a>,
+    /// `a_ij = exp(ln a_ij)`, precomputed by the host (100 `expf` per frame would cost 6k instructions).
+    pub trans: F32s<'a>,
+    /// Means, row-major `n × d`.
+    pub means: F32s<'a>,
+    /// `U` per state, packed lower triangle row by row (`U00, U10, U11, U20, ...`), `n × d(d+1)/2`.
+    pub chol: F32s<'a>,
+    /// `-0.5 d ln(2 pi) + sum_i ln U_ii` per state, `n` values.
+    pub log_norm: F32s<'a>,
+}
+
+/// Values in the packed lower triangle of a `d × d` matrix.
+pub(crate) const fn packed(d: usize) -> usize {
+    d * (d + 1) / 2
+}
+
+/// Record length of a model with `n` states in `d` dimensions.
+pub(crate) const fn record_len(n: usize, d: usize) -> usize {
+    MODEL_RECORD_HEADER + 4 * (n + 2 * n * n + n * d + n * packed(d) + n)
+}
+
+fn len_of(head: &[u8]) -> usize {
+    record_len(head[3] as usize, head[6] as usize)
+}
+
+impl<'a> ModelTable<'a> {
+    /// Opens a table after checking its header and index only (cheap; the scorer calls it per frame).
+    /// Use [`ModelTable::validate`] once before trusting the numbers.
+    pub fn open(bytes: &'a [u8]) -> Result<Self, TableError> {
+        let count = open_header(bytes, &MODEL_MAGIC, MODEL_TABLE_VERSION, MAX_MODELS)?;
+        Ok(Self { bytes, count })
+    }
+
+    /// Opens and fully validates a table.
+    pub fn parse(bytes: &'a [u8]) -> Result<Self, TableError> {
+        let table = Self::open(bytes)?;
+        table.validate()?;
+        Ok(table)
+    }
+
+    /// Number of models.
+    pub fn len(&self) -> usize {
+        self.count as usize
+    }
+
+    /// True when the table holds no model.
+    pub fn is_empty(&self) -> bool {
+        self.count == 0
+    }
+
+    /// The table's bytes.
+    pub fn bytes(&self) -> &'a [u8] {
+        self.bytes
+    }
+
+    /// Feature dimension of the models (all share it); `None` for an empty table.
+    pub fn dim(&self) -> Option<usize> {
+        self.model(0).map(|m| m.dim)
+    }
+
+    /// Model `i`, or `None` when its record is out of bounds or its fields out of range.
+    pub fn model(&self, i: usize) -> Option<ModelView<'a>> {
+        if i >= self.len() {
+            return None;
+        }
+        let r = record(self.bytes, i, MODEL_RECORD_HEADER, len_of)?;
+        let (n, d) = (r[3] as usize, r[6] as usize);
+        if !(1..=MAX_STATES).contains(&n) || !(1..=MAX_DIM).contains(&d) {
+            return None;
+        }
+        let kind = match r[2] {
+            0 => ModelKind::Prototype,
+            1 => ModelKind::Exemplar,
+            _ => return None,
+        };
+        let name_len = r[7] as usize;
+        if name_len > MAX_NAME {
+            return None;
+        }
+        let name = core::str::from_utf8(&r[8..8 + name_len]).ok()?;
+        let all = F32s(&r[MODEL_RECORD_HEADER..]);
+        let mut at = 0;
+        let mut take = |k: usize| {
+            let s = all.slice(at, k);
+            at += k;
+            s
+        };
+        Some(ModelView {
+            id: u16_at(r, 0)?,
+            kind,
+            concept_id: u16_at(r, 4)?,
+            name,
+            n_states: n,
+            dim: d,
+            log_init: take(n),
+            log_trans: take(n * n),
+            trans: take(n * n),
+            means: take(n * d),
+            chol: take(n * packed(d)),
+            log_norm: take(n),
+        })
+    }
+
+    /// The models in order (skipping any that [`ModelTable::model`] refuses).
+    pub fn models(&self) -> impl Iterator<Item = ModelView<'a>> + '_ {
+        (0..self.len()).filter_map(|i| self.model(i))
+    }
+
+    /// Checks every record: ranges, finite numbers, probabilities that sum to 1, linear transitions equal to
+    /// the exp of the log ones, positive Cholesky diagonals, normalisers that match, unique ids, one dimension.
+    pub fn validate(&self) -> Result<(), TableError> {
+        let mut dim = None;
+        for i in 0..self.len() {
+            let index = i as u16;
+            let m = self.model(i).ok_or_else(|| self.why_refused(i))?;
+            if *dim.get_or_insert(m.dim) != m.dim {
+                return Err(TableError::MixedDims);
+            }
+            if (0..i).any(|k| self.model(k).map(|o| o.id) == Some(m.id)) {
+                return Err(TableError::Duplicate { index });
+            }
+            validate_model(&m, index)?;
+        }
+        Ok(())
+    }
+
+    fn why_refused(&self, i: usize) -> TableError {
+        let index = i as u16;
+        let off = super::u32_at(self.bytes, 8 + 4 * i).unwrap_or(u32::MAX) as usize;
+        match self.bytes.get(off..off.saturating_add(MODEL_RECORD_HEADER)) {
+            Some(head) if self.bytes.len() >= off + len_of(head) => TableError::BadField { index },
+            Some(head) => TableError::Truncated {
+                needed: (off + len_of(head)) as u32,
+                len: self.bytes.len() as u32,
+            },
+            None => TableError::Truncated {
+                needed: off.saturating_add(MODEL_RECORD_HEADER) as u32,
+                len: self.bytes.len() as u32,
+            },
+        }
+    }
+}
+
+fn close(a: f32, b: f32, tol: f32) -> bool {
+    (a - b).abs() <= tol * (1.0 + b.abs())
+}
+
+fn validate_model(m: &ModelView<'_>, index: u16) -> Result<(), TableError> {
+    let (n, d) = (m.n_states, m.dim);
+    let arrays = [
+        m.log_init,
+        m.log_trans,
+        m.trans,
+        m.means,
+        m.chol,
+        m.log_norm,
+    ];
+    if arrays.iter().flat_map(|a| a.iter()).any(|v| !v.is_finite()) {
+        return Err(TableError::BadNumber { index });
+    }
+    if m.log_init
+        .iter()
+        .chain(m.log_trans.iter())
+        .any(|v| v > 1e-4)
+        || m.trans.iter().any(|v| !(0.0..=1.0).contains(&v))
+    {
+        return Err(TableError::BadNumber { index });
+    }
+    let init_sum: f32 = m.log_init.iter().map(libm::expf).sum();
+    if !close(init_sum, 1.0, 1e-3) {
+        return Err(TableError::BadProbabilities { index });
+    }
+    for i in 0..n {
+        let row = m.trans.slice(i * n, n);
+        let log_row = m.log_trans.slice(i * n, n);
+        if !close(row.iter().sum(), 1.0, 1e-3) {
+            return Err(TableError::BadProbabilities { index });
+        }
+        if row
+            .iter()
+            .zip(log_row.iter())
+            .any(|(a, la)| (libm::expf(la) - a).abs() > 1e-6 + 1e-4 * a)
+        {
+            return Err(TableError::BadProbabilities { index });
+        }
+    }
+    for j in 0..n {
+        let u = m.chol.slice(j * packed(d), packed(d));
+        let mut sum_ln_diag = 0.0;
+        for r in 0..d {
+            let diag = u.get(packed(r) + r);
+            if diag <= 0.0 {
+                return Err(TableError::BadFactor { index });
+            }
+            sum_ln_diag += libm::logf(diag);
+        }
+        let expected = -(d as f32) * HALF_LN_2PI + sum_ln_diag;
+        if !close(m.log_norm.get(j), expected, 1e-4) {
+            return Err(TableError::BadFactor { index });
+        }
+    }
+    Ok(())
+}
