@@ -177,11 +177,9 @@ proptest! {
         for (at, mask) in flips {
             frame[at % body] ^= mask;
         }
-        for r in decode_requests(&frame) {
-            // A mutation may cancel itself out (same byte flipped back): then the original is fine.
-            if let Ok((h, got)) = r {
-                prop_assert_eq!((h, got), (Header::request(9), req.clone()));
-            }
+        // A mutation may cancel itself out (same byte flipped back): then the original is fine.
+        for (h, got) in decode_requests(&frame).into_iter().flatten() {
+            prop_assert_eq!((h, got), (Header::request(9), req.clone()));
         }
     }
 }

@@ -102,7 +102,7 @@ fn malformed_models_are_refused() {
     let a = owned(0.0);
     let good = model_table(&[spec(&a, 1, "a")]).unwrap();
     let rec = 12; // record offset of the only model
-    let f32_at = |i: usize| rec + MODEL_RECORD_HEADER + 4 * i;
+    let f32_at = move |i: usize| rec + MODEL_RECORD_HEADER + 4 * i;
     type Mutation = Box<dyn Fn(&mut Vec<u8>)>;
     let cases: Vec<(Mutation, TableError)> = vec![
         (Box::new(|b| b[0] = b'X'), TableError::BadMagic),
