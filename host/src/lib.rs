@@ -9,3 +9,4 @@
 pub mod data;
 pub mod fsutil;
 pub mod hmm;
+pub mod learner;

@@ -1,0 +1,323 @@
+//! The learner's memory: concepts, WM exemplars and LTM prototypes, and its versioned file.
+
+use std::path::{Path, PathBuf};
+
+use serde::{Deserialize, Serialize};
+
+use super::{LearnerConfig, LlMin};
+use crate::hmm::{GaussianHmm, Sequence};
+
+/// Identifies a concept for the life of a memory.
+pub type ConceptId = u32;
+/// Identifies a model (exemplar or prototype) for the life of a memory.
+pub type ModelId = u32;
+
+/// Where a model lives.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
+pub enum ModelKind {
+    /// An HMM of one demo, in working memory.
+    Exemplar,
+    /// An HMM consolidated from several demos, in long-term memory.
+    Prototype,
+}
+
+/// An exemplar or prototype.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Model {
+    /// Its id.
+    pub id: ModelId,
+    /// Exemplar (WM) or prototype (LTM).
+    pub kind: ModelKind,
+    /// The concept it belongs to.
+    pub concept: ConceptId,
+    /// The HMM.
+    pub hmm: GaussianHmm,
+    /// The feature sequences it was built from (one for an exemplar).
+    pub demos: Vec<Sequence>,
+    /// The lowest log-likelihood of its own demos, per demo and per frame.
+    pub ll_min: (f64, f64),
+    /// Bumped each time the model changes (so that a device's copy can be kept current).
+    pub revision: u32,
+}
+
+impl Model {
+    /// The ll_min threshold in the form `mode` compares.
+    pub fn threshold(&self, mode: LlMin) -> f64 {
+        match mode {
+            LlMin::PerDemo => self.ll_min.0,
+            LlMin::PerFrame => self.ll_min.1,
+        }
+    }
+
+    /// Recomputes ll_min from the model's own demos.
+    pub fn refresh_ll_min(&mut self) {
+        let mut lo = (f64::INFINITY, f64::INFINITY);
+        for d in &self.demos {
+            let ll = self.hmm.log_likelihood(d);
+            lo.0 = lo.0.min(ll);
+            lo.1 = lo.1.min(ll / d.len().max(1) as f64);
+        }
+        self.ll_min = lo;
+    }
+}
+
+/// A concept: a name (given by the teacher, opaque to the learner) and, later, its motor program.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Concept {
+    /// Its id.
+    pub id: ConceptId,
+    /// What the teacher called it.
+    pub name: String,
+}
+
+/// Everything the learner knows.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Memory {
+    /// The configuration it was learned with.
+    pub config: LearnerConfig,
+    /// Concepts in order of creation.
+    pub concepts: Vec<Concept>,
+    /// Exemplars and prototypes in order of creation.
+    pub models: Vec<Model>,
+    /// Demonstrations learned so far.
+    pub demos_seen: u64,
+    pub(crate) next_model: ModelId,
+    pub(crate) next_concept: ConceptId,
+    pub(crate) rng: rand_chacha::ChaCha8Rng,
+}
+
+/// A memory file that cannot be used.
+#[derive(Debug, thiserror::Error)]
+pub enum MemoryError {
+    /// Reading or writing failed.
+    #[error("{path}: {source}")]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// Why.
+        source: std::io::Error,
+    },
+    /// Not a marionette memory file at all.
+    #[error("{path}: not a marionette memory file ({why})")]
+    Foreign {
+        /// The file.
+        path: PathBuf,
+        /// What gave it away.
+        why: String,
+    },
+    /// A memory file of another format version.
+    #[error("{path}: memory format version {found}, this build reads version {expected}")]
+    Version {
+        /// The file.
+        path: PathBuf,
+        /// Its version.
+        found: u64,
+        /// Ours.
+        expected: u64,
+    },
+    /// The right kind of file, but damaged.
+    #[error("{path}: corrupt memory file: {why}")]
+    Corrupt {
+        /// The file.
+        path: PathBuf,
+        /// What is wrong.
+        why: String,
+    },
+}
+
+const FORMAT: &str = "marionette-memory";
+/// The version of the memory file format this build writes.
+pub const VERSION: u64 = 1;
+
+#[derive(Serialize)]
+struct FileOut<'a> {
+    format: &'a str,
+    version: u64,
+    checksum: String,
+    memory: &'a Memory,
+}
+
+#[derive(Deserialize)]
+struct Header {
+    format: Option<String>,
+    version: Option<u64>,
+}
+
+#[derive(Deserialize)]
+struct FileIn {
+    checksum: String,
+    memory: serde_json::Value,
+}
+
+fn checksum(v: &serde_json::Value) -> String {
+    // CRC-32 (IEEE) of the canonical JSON of the memory: catches edits and damage that still parse.
+    let bytes = serde_json::to_vec(v).expect("a JSON value serialises");
+    format!("{:08x}", crc32(&bytes))
+}
+
+/// Bitwise CRC-32 (IEEE 802.3); a few lines, not worth a dependency for one checksum per file.
+fn crc32(bytes: &[u8]) -> u32 {
+    let mut crc = !0u32;
+    for &b in bytes {
+        crc ^= b as u32;
+        for _ in 0..8 {
+            crc = if crc & 1 != 0 {
+                (crc >> 1) ^ 0xEDB8_8320
+            } else {
+                crc >> 1
+            };
+        }
+    }
+    !crc
+}
+
+impl Memory {
+    /// An empty memory; `seed` drives every random choice the learner makes.
+    pub fn new(config: LearnerConfig, seed: u64) -> Self {
+        use rand::SeedableRng;
+        Memory {
+            config,
+            concepts: Vec::new(),
+            models: Vec::new(),
+            demos_seen: 0,
+            next_model: 1,
+            next_concept: 1,
+            rng: rand_chacha::ChaCha8Rng::seed_from_u64(seed),
+        }
+    }
+
+    /// The models of one kind.
+    pub fn of_kind(&self, kind: ModelKind) -> impl Iterator<Item = &Model> {
+        self.models.iter().filter(move |m| m.kind == kind)
+    }
+
+    /// Number of WM exemplars.
+    pub fn wm_size(&self) -> usize {
+        self.of_kind(ModelKind::Exemplar).count()
+    }
+
+    /// Number of LTM prototypes.
+    pub fn ltm_size(&self) -> usize {
+        self.of_kind(ModelKind::Prototype).count()
+    }
+
+    /// A model by id.
+    pub fn model(&self, id: ModelId) -> Option<&Model> {
+        self.models.iter().find(|m| m.id == id)
+    }
+
+    /// A concept by id.
+    pub fn concept(&self, id: ConceptId) -> Option<&Concept> {
+        self.concepts.iter().find(|c| c.id == id)
+    }
+
+    /// Saves to `path` atomically (a crash leaves the old file or the new one, never half of one).
+    pub fn save(&self, path: &Path) -> Result<(), MemoryError> {
+        let value = serde_json::to_value(self).expect("memory serialises");
+        let out = FileOut {
+            format: FORMAT,
+            version: VERSION,
+            checksum: checksum(&value),
+            memory: self,
+        };
+        let bytes = serde_json::to_vec(&out).expect("memory serialises");
+        crate::fsutil::write_atomic(path, &bytes).map_err(|source| MemoryError::Io {
+            path: path.into(),
+            source,
+        })
+    }
+
+    /// Loads a memory saved by [`Memory::save`], refusing foreign, other-version and damaged files.
+    pub fn load(path: &Path) -> Result<Memory, MemoryError> {
+        let bytes = std::fs::read(path).map_err(|source| MemoryError::Io {
+            path: path.into(),
+            source,
+        })?;
+        let p = || path.to_path_buf();
+        // `save` writes the format first, so a damaged file of ours still shows it in its first bytes.
+        let ours = bytes.starts_with(format!("{{\"format\":\"{FORMAT}\"").as_bytes());
+        let header: Header = serde_json::from_slice(&bytes).map_err(|e| {
+            if ours {
+                MemoryError::Corrupt {
+                    path: p(),
+                    why: e.to_string(),
+                }
+            } else {
+                MemoryError::Foreign {
+                    path: p(),
+                    why: format!("not JSON: {e}"),
+                }
+            }
+        })?;
+        if header.format.as_deref() != Some(FORMAT) {
+            let why = match header.format {
+                Some(f) => format!("format is {f:?}"),
+                None => "no \"format\" field".into(),
+            };
+            return Err(MemoryError::Foreign { path: p(), why });
+        }
+        match header.version {
+            Some(VERSION) => {}
+            Some(found) => {
+                return Err(MemoryError::Version {
+                    path: p(),
+                    found,
+                    expected: VERSION,
+                })
+            }
+            None => {
+                return Err(MemoryError::Corrupt {
+                    path: p(),
+                    why: "no version".into(),
+                })
+            }
+        }
+        let file: FileIn = serde_json::from_slice(&bytes).map_err(|e| MemoryError::Corrupt {
+            path: p(),
+            why: e.to_string(),
+        })?;
+        let sum = checksum(&file.memory);
+        if sum != file.checksum {
+            return Err(MemoryError::Corrupt {
+                path: p(),
+                why: format!("checksum {sum} does not match the stored {}", file.checksum),
+            });
+        }
+        let mem: Memory =
+            serde_json::from_value(file.memory).map_err(|e| MemoryError::Corrupt {
+                path: p(),
+                why: e.to_string(),
+            })?;
+        mem.check()
+            .map_err(|why| MemoryError::Corrupt { path: p(), why })?;
+        Ok(mem)
+    }
+
+    /// Cross-references that serde cannot check.
+    fn check(&self) -> Result<(), String> {
+        for m in &self.models {
+            if self.concept(m.concept).is_none() {
+                return Err(format!(
+                    "model {} names concept {} which does not exist",
+                    m.id, m.concept
+                ));
+            }
+            if m.id >= self.next_model {
+                return Err(format!(
+                    "model id {} is not below the next id {}",
+                    m.id, self.next_model
+                ));
+            }
+            if m.demos.is_empty() {
+                return Err(format!("model {} keeps no demos", m.id));
+            }
+        }
+        if let Some(c) = self.concepts.iter().find(|c| c.id >= self.next_concept) {
+            return Err(format!(
+                "concept id {} is not below the next id {}",
+                c.id, self.next_concept
+            ));
+        }
+        Ok(())
+    }
+}

@@ -1,0 +1,108 @@
+//! Teachers: whoever says yes or no to what the robot performed.
+
+use std::collections::HashMap;
+
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+use super::ConceptId;
+
+/// The teacher's answer to a performance.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Judgment {
+    /// Same meaning as the demonstration.
+    Reward,
+    /// Different meaning.
+    Punish,
+}
+
+/// Judges the robot's guesses. The learner tells it of concepts it makes, so that it can name them; the
+/// name is stored as an opaque string and never read by the learner.
+pub trait Teacher {
+    /// The robot performed `concept` in answer to the current demonstration.
+    fn judge(&mut self, concept: ConceptId) -> Judgment;
+    /// The learner made a new concept from the current demonstration; returns a name for it.
+    fn name_new_concept(&mut self, concept: ConceptId) -> String;
+}
+
+/// A teacher that knows each demo's meaning: it rewards when the guessed concept's meaning (the meaning
+/// of the demo the concept was founded on) equals the current demo's.
+#[derive(Clone, Debug, Default)]
+pub struct OracleTeacher {
+    meanings: HashMap<ConceptId, String>,
+    current: Option<String>,
+}
+
+impl OracleTeacher {
+    /// A teacher that has seen nothing yet.
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    /// The teacher shows a demonstration whose meaning is `concept`.
+    pub fn present(&mut self, concept: &str) {
+        self.current = Some(concept.to_string());
+    }
+
+    /// What the teacher takes `concept` to mean.
+    pub fn meaning(&self, concept: ConceptId) -> Option<&str> {
+        self.meanings.get(&concept).map(String::as_str)
+    }
+
+    /// Re-learns the meanings of concepts, e.g. of a memory loaded from disk.
+    pub fn remember(&mut self, concept: ConceptId, meaning: &str) {
+        self.meanings.insert(concept, meaning.to_string());
+    }
+}
+
+impl Teacher for OracleTeacher {
+    fn judge(&mut self, concept: ConceptId) -> Judgment {
+        match (&self.current, self.meanings.get(&concept)) {
+            (Some(now), Some(m)) if now == m => Judgment::Reward,
+            _ => Judgment::Punish,
+        }
+    }
+
+    fn name_new_concept(&mut self, concept: ConceptId) -> String {
+        let meaning = self.current.clone().unwrap_or_default();
+        self.meanings.insert(concept, meaning.clone());
+        meaning
+    }
+}
+
+/// Wraps a teacher who errs: each judgment is flipped with probability `p` (seeded).
+pub struct NoisyTeacher<T> {
+    /// The teacher who means well.
+    pub inner: T,
+    p: f64,
+    rng: ChaCha8Rng,
+}
+
+impl<T> NoisyTeacher<T> {
+    /// Flips `inner`'s judgments with probability `p`.
+    pub fn new(inner: T, p: f64, seed: u64) -> Self {
+        NoisyTeacher {
+            inner,
+            p,
+            rng: ChaCha8Rng::seed_from_u64(seed),
+        }
+    }
+}
+
+impl<T: Teacher> Teacher for NoisyTeacher<T> {
+    fn judge(&mut self, concept: ConceptId) -> Judgment {
+        let j = self.inner.judge(concept);
+        if self.rng.gen::<f64>() < self.p {
+            match j {
+                Judgment::Reward => Judgment::Punish,
+                Judgment::Punish => Judgment::Reward,
+            }
+        } else {
+            j
+        }
+    }
+
+    fn name_new_concept(&mut self, concept: ConceptId) -> String {
+        self.inner.name_new_concept(concept)
+    }
+}

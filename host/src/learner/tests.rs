@@ -1,0 +1,168 @@
+//! The learner on a small scripted sequence of demos and judgments, its independence from labels, and its
+//! memory file.
+
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+use super::*;
+use crate::hmm::Sequence;
+
+/// A stroke of `len` frames moving by `(dx, dy)` per frame, with seeded noise.
+fn stroke(rng: &mut ChaCha8Rng, dx: f64, dy: f64, len: usize) -> Sequence {
+    let frames: Vec<[f64; 2]> = (0..len)
+        .map(|_| [dx + rng.gen_range(-0.6..0.6), dy + rng.gen_range(-0.6..0.6)])
+        .collect();
+    Sequence::from_frames(&frames).unwrap()
+}
+
+fn learner() -> Learner {
+    let cfg = LearnerConfig {
+        hmm: crate::hmm::HmmConfig {
+            n_states: 3,
+            ..Default::default()
+        },
+        ..Default::default()
+    };
+    Learner::new(cfg, 42)
+}
+
+#[test]
+fn scripted_demos_make_a_concept_an_exemplar_a_prototype_and_update_it() {
+    let mut rng = ChaCha8Rng::seed_from_u64(1);
+    let mut l = learner();
+    let mut t = OracleTeacher::new();
+    let rights: Vec<Sequence> = (0..3).map(|_| stroke(&mut rng, 3.0, 0.0, 30)).collect();
+    let down = stroke(&mut rng, 0.0, 3.0, 30);
+
+    // 1. Empty memory: no guess (first reinforcement 0), a new concept.
+    t.present("x");
+    let o = l.observe(&rights[0], &mut t).unwrap();
+    assert_eq!(o.first_reinforcement, 0);
+    assert!(matches!(o.action, Action::NewConcept(1, _)));
+    assert_eq!(l.memory.concept(1).unwrap().name, "x");
+
+    // 2. Same meaning: the WM exemplar's concept is guessed and rewarded, a second exemplar.
+    let o = l.observe(&rights[1], &mut t).unwrap();
+    assert_eq!((o.first_reinforcement, o.punishments, o.concept), (1, 0, 1));
+    assert!(matches!(o.action, Action::NewExemplar(_)));
+
+    // 3. A perceptually different drawing with the same meaning: a third exemplar. Clustering runs
+    //    (3 exemplars = Num_th) but the two rights alone are too few for a prototype.
+    let o = l.observe(&down, &mut t).unwrap();
+    assert!(matches!(o.action, Action::NewExemplar(_)) && o.consolidated.is_empty());
+    assert_eq!((l.memory.wm_size(), l.memory.ltm_size()), (3, 0));
+
+    // 4. A third right: the three rights form a prototype and leave WM; the down stays an exemplar.
+    let o = l.observe(&rights[2], &mut t).unwrap();
+    assert_eq!(o.consolidated.len(), 1, "{o:?}");
+    assert_eq!((l.memory.wm_size(), l.memory.ltm_size()), (1, 1));
+    let proto = l.memory.model(o.consolidated[0]).unwrap();
+    assert_eq!(proto.demos.len(), 3);
+    assert!(proto.demos.contains(&rights[0]) && proto.demos.contains(&rights[2]));
+    assert!(!l
+        .memory
+        .models
+        .iter()
+        .any(|m| m.kind == ModelKind::Exemplar && m.demos[0] == rights[0]));
+
+    // 5. A demo as likely as the prototype's own: the LTM guess is rewarded and the prototype absorbs it.
+    let pid = proto.id;
+    let o = l.observe(&rights[1].clone(), &mut t).unwrap();
+    assert_eq!(o.action, Action::UpdatedPrototype(pid));
+    assert_eq!(l.memory.model(pid).unwrap().demos.len(), 4);
+    assert_eq!(l.memory.model(pid).unwrap().revision, 1);
+
+    // 6. Another meaning: the LTM guess is punished, x's WM exemplar is of a tried concept, so a new one.
+    t.present("y");
+    let o = l.observe(&stroke(&mut rng, -3.0, 0.0, 30), &mut t).unwrap();
+    assert_eq!((o.first_reinforcement, o.punishments), (-1, 1));
+    assert!(matches!(o.action, Action::NewConcept(2, _)));
+
+    // Recall names the concept of the most likely prototype.
+    assert_eq!(
+        l.recall(&stroke(&mut rng, 3.0, 0.0, 30)).unwrap().concept,
+        1
+    );
+}
+
+fn sample_demos() -> Vec<crate::data::Demo> {
+    let path =
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../data/dollar1/relational.jsonl");
+    let all = crate::data::load(&path).unwrap();
+    // Four subjects' first two demos of every type: 80 demos.
+    all.into_iter()
+        .filter(|d| d.id.ends_with("01") || d.id.ends_with("02") || d.id.ends_with("05"))
+        .collect()
+}
+
+fn run(demos: &[crate::data::Demo], rename: bool) -> Memory {
+    let feats = crate::data::FeatureConfig::default();
+    let mut l = Learner::new(LearnerConfig::default(), 7);
+    let mut t = OracleTeacher::new();
+    for d in demos {
+        let meaning = if rename {
+            format!("renamed-{}", d.concept.len() * 31 + d.concept.len()) + &d.concept
+        } else {
+            d.concept.clone()
+        };
+        t.present(&meaning);
+        l.observe(&feats.extract(d), &mut t).unwrap();
+    }
+    l.memory
+}
+
+#[test]
+fn renaming_labels_and_concepts_changes_nothing_the_learner_does() {
+    let demos = sample_demos();
+    let renamed: Vec<_> = demos
+        .iter()
+        .map(|d| crate::data::Demo {
+            id: format!("other/{}", d.id),
+            label: format!("L-{}", d.label.chars().rev().collect::<String>()),
+            ..d.clone()
+        })
+        .collect();
+    let a = run(&demos, false);
+    let mut b = run(&renamed, true);
+    assert!(a.ltm_size() > 0, "the sample should consolidate something");
+    // Only the teacher's names differ.
+    for (ca, cb) in a.concepts.iter().zip(b.concepts.iter_mut()) {
+        assert!(cb.name.ends_with(&ca.name) && cb.name != ca.name);
+        cb.name = ca.name.clone();
+    }
+    assert_eq!(a, b);
+}
+
+#[test]
+fn memory_saves_and_loads_and_refuses_foreign_or_damaged_files() {
+    let demos = sample_demos();
+    let mem = run(&demos[..20], false);
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("mem.json");
+    mem.save(&path).unwrap();
+    let back = Memory::load(&path).unwrap();
+    assert_eq!(back, mem);
+
+    let text = std::fs::read_to_string(&path).unwrap();
+    let cases: Vec<(&str, String)> = vec![
+        ("not a marionette memory file", "{\"hello\": 1}".into()),
+        ("not JSON", "\u{1}\u{2}garbage".into()),
+        (
+            "version 99",
+            text.replacen("\"version\":1", "\"version\":99", 1),
+        ),
+        ("corrupt", text[..text.len() / 2].to_string()),
+        (
+            "checksum",
+            text.replacen("\"demos_seen\":20", "\"demos_seen\":21", 1),
+        ),
+    ];
+    for (want, body) in cases {
+        let p = dir.path().join("bad.json");
+        std::fs::write(&p, body).unwrap();
+        let e = Memory::load(&p).unwrap_err().to_string();
+        assert!(e.contains(want) && e.contains("bad.json"), "{want}: {e}");
+    }
+    // The good file is untouched by the failed loads.
+    assert_eq!(Memory::load(&path).unwrap(), mem);
+}
