@@ -120,7 +120,7 @@ mod tests {
     fn complete_link_merges_by_farthest_members() {
         // Points on a line: 0, 1, 2 and 10, 11. Single link would chain; complete link with cutoff 2
         // gives {0,1,2} and {10,11}.
-        let xs = [0.0, 1.0, 2.0, 10.0, 11.0];
+        let xs: [f64; 5] = [0.0, 1.0, 2.0, 10.0, 11.0];
         let n = xs.len();
         let dist: Vec<f64> = (0..n * n).map(|k| (xs[k / n] - xs[k % n]).abs()).collect();
         let mut c = complete_link(&dist, n, 2.0);
