@@ -7,6 +7,7 @@
 #![allow(clippy::needless_range_loop)]
 
 pub mod data;
+pub mod eval;
 pub mod fsutil;
 pub mod hmm;
 pub mod learner;

@@ -1,1 +1,310 @@
-fn main() {}
+//! `marionette`: teach a robot concepts by imitation. This file only parses arguments and calls the library.
+//!
+//! Exit codes: 0 success, 1 failure (the message names the file, port or demo at fault), 2 bad arguments.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use anyhow::{Context, Result};
+use clap::{Args, Parser, Subcommand, ValueEnum};
+use indicatif::{ProgressBar, ProgressStyle};
+
+use marionette_host::data::{self, FeatureConfig};
+use marionette_host::eval::{self, EvalConfig};
+use marionette_host::hmm::{HmmConfig, Init, Topology};
+use marionette_host::learner::{LearnerConfig, LlMin};
+
+#[derive(Parser)]
+#[command(
+    name = "marionette",
+    version,
+    about = "Teach a string-puppet robot concepts by imitation (ACML 2010)"
+)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Cross-validate the concept learner on a data set and write a report with the paper's tables and figures.
+    Eval(EvalArgs),
+    /// Write the training and test demos of one fold, exactly as `eval` makes them.
+    Split(SplitArgs),
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+enum TopologyArg {
+    LeftToRight,
+    Ergodic,
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+enum InitArg {
+    TimeSegments,
+    KmeansGmm,
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+enum LlMinArg {
+    PerDemo,
+    PerFrame,
+}
+
+/// The learner's and perception's parameters (defaults: DESIGN.md and the measured winners).
+#[derive(Args, Clone)]
+struct LearnArgs {
+    /// HMM states per exemplar and prototype.
+    #[arg(long, default_value_t = 10)]
+    states: usize,
+    /// HMM topology.
+    #[arg(long, value_enum, default_value_t = TopologyArg::LeftToRight)]
+    topology: TopologyArg,
+    /// Largest forward jump of a left-to-right HMM.
+    #[arg(long, default_value_t = 1)]
+    max_jump: usize,
+    /// State initialisation.
+    #[arg(long, value_enum, default_value_t = InitArg::TimeSegments)]
+    init: InitArg,
+    /// Covariance floor as a fraction of the data's mean variance.
+    #[arg(long, default_value_t = HmmConfig::default().cov_floor)]
+    cov_floor: f64,
+    /// Largest number of Baum-Welch iterations.
+    #[arg(long, default_value_t = HmmConfig::default().max_iter)]
+    max_iter: usize,
+    /// How ll_min is compared.
+    #[arg(long, value_enum, default_value_t = LlMinArg::PerDemo)]
+    ll_min: LlMinArg,
+    /// K_cutoff in D_cutoff = mu - K_cutoff * sigma.
+    #[arg(long, default_value_t = 0.5)]
+    k_cutoff: f64,
+    /// Exemplars of a concept that start clustering.
+    #[arg(long, default_value_t = 3)]
+    num_th: usize,
+    /// Generated sequences per Kulic distance.
+    #[arg(long, default_value_t = 5)]
+    distance_samples: usize,
+    /// Resample demonstrations to this frame rate (Hz) before taking displacements.
+    #[arg(long)]
+    resample_hz: Option<f64>,
+    /// Normalise each gesture's bounding-box diagonal to this size before taking displacements.
+    #[arg(long)]
+    scale_to: Option<f64>,
+}
+
+impl LearnArgs {
+    fn configs(&self) -> Result<(LearnerConfig, FeatureConfig)> {
+        anyhow::ensure!(self.states >= 1, "--states must be at least 1");
+        anyhow::ensure!(self.num_th >= 1, "--num-th must be at least 1");
+        anyhow::ensure!(self.k_cutoff.is_finite(), "--k-cutoff must be finite");
+        if let Some(hz) = self.resample_hz {
+            anyhow::ensure!(
+                hz > 0.0 && hz.is_finite(),
+                "--resample-hz must be positive, got {hz}"
+            );
+        }
+        if let Some(s) = self.scale_to {
+            anyhow::ensure!(
+                s > 0.0 && s.is_finite(),
+                "--scale-to must be positive, got {s}"
+            );
+        }
+        let hmm = HmmConfig {
+            n_states: self.states,
+            topology: match self.topology {
+                TopologyArg::LeftToRight => Topology::LeftToRight {
+                    max_jump: self.max_jump,
+                },
+                TopologyArg::Ergodic => Topology::Ergodic,
+            },
+            init: match self.init {
+                InitArg::TimeSegments => Init::TimeSegments,
+                InitArg::KmeansGmm => Init::KMeansGmm,
+            },
+            cov_floor: self.cov_floor,
+            max_iter: self.max_iter,
+            ..HmmConfig::default()
+        };
+        let learner = LearnerConfig {
+            hmm,
+            k_cutoff: self.k_cutoff,
+            num_th: self.num_th,
+            ll_min: match self.ll_min {
+                LlMinArg::PerDemo => LlMin::PerDemo,
+                LlMinArg::PerFrame => LlMin::PerFrame,
+            },
+            distance_samples: self.distance_samples,
+            ..LearnerConfig::default()
+        };
+        let features = FeatureConfig {
+            resample_hz: self.resample_hz,
+            scale_to: self.scale_to,
+            ..FeatureConfig::default()
+        };
+        Ok((learner, features))
+    }
+}
+
+#[derive(Args)]
+struct EvalArgs {
+    /// A JSON Lines file of demonstrations, or a folder of $1 XML logs.
+    #[arg(long)]
+    data: PathBuf,
+    /// Number of cross-validation folds.
+    #[arg(long, default_value_t = 5)]
+    folds: usize,
+    /// Seed of folds, presentation orders and learning.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Folder for report.json, report.md and the SVG figures.
+    #[arg(long, default_value = "out/eval")]
+    out: PathBuf,
+    /// Presentation orders over which to report accuracy's spread.
+    #[arg(long, default_value_t = 1)]
+    orders: usize,
+    /// Also run with a teacher who errs with this probability.
+    #[arg(long)]
+    teacher_error: Option<f64>,
+    /// Skip the batch-HMM and DTW baselines.
+    #[arg(long)]
+    no_baselines: bool,
+    /// Worker threads over folds (default: all cores).
+    #[arg(long)]
+    threads: Option<usize>,
+    #[command(flatten)]
+    learn: LearnArgs,
+}
+
+#[derive(Args)]
+struct SplitArgs {
+    /// A JSON Lines file of demonstrations, or a folder of $1 XML logs.
+    #[arg(long)]
+    data: PathBuf,
+    /// Number of folds.
+    #[arg(long, default_value_t = 5)]
+    folds: usize,
+    /// Which fold is the test fold (0-based).
+    #[arg(long)]
+    fold: usize,
+    /// The seed given to `eval`.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Where to write the training demos (JSON Lines, in eval's presentation order).
+    #[arg(long)]
+    train: PathBuf,
+    /// Where to write the test demos (JSON Lines).
+    #[arg(long)]
+    test: PathBuf,
+}
+
+fn progress_bar() -> ProgressBar {
+    let bar = ProgressBar::new(0);
+    bar.set_style(
+        ProgressStyle::with_template("{spinner} {msg} [{bar:40}] {pos}/{len} demos ({eta} left)")
+            .expect("valid template")
+            .progress_chars("=> "),
+    );
+    bar
+}
+
+fn run_eval(a: EvalArgs) -> Result<()> {
+    let demos = data::load(&a.data)?;
+    let (learner, features) = a.learn.configs()?;
+    if let Some(p) = a.teacher_error {
+        anyhow::ensure!(
+            (0.0..=1.0).contains(&p),
+            "--teacher-error must be a probability in [0, 1], got {p}"
+        );
+    }
+    let threads = a
+        .threads
+        .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
+    let cfg = EvalConfig {
+        folds: a.folds,
+        seed: a.seed,
+        learner,
+        features,
+        orders: a.orders.max(1),
+        teacher_error: a.teacher_error,
+        baselines: !a.no_baselines,
+        threads,
+    };
+    let bar = progress_bar();
+    bar.set_message(format!("eval {}", a.data.display()));
+    let report = eval::evaluate(
+        &a.data.display().to_string(),
+        &demos,
+        &cfg,
+        Some(&a.out),
+        &bar,
+    )?;
+    bar.finish_and_clear();
+    println!(
+        "accuracy {:.2} % (std {:.2}) over {} folds of {} demos; WM {:.1}, LTM {:.1}; {:.1} s",
+        100.0 * report.accuracy.mean,
+        100.0 * report.accuracy.std,
+        report.folds,
+        report.demos,
+        report.wm_size.mean,
+        report.ltm_size.mean,
+        report.elapsed_seconds
+    );
+    if let Some(b) = &report.baselines {
+        println!(
+            "baselines told the labels: batch HMM {:.2} %, DTW 1-NN {:.2} %",
+            100.0 * b.batch_hmm.accuracy.mean,
+            100.0 * b.dtw_1nn.accuracy.mean
+        );
+    }
+    println!("report: {}", a.out.join("report.md").display());
+    Ok(())
+}
+
+fn run_split(a: SplitArgs) -> Result<()> {
+    let demos = data::load(&a.data)?;
+    anyhow::ensure!(
+        a.folds >= 2 && a.folds <= demos.len(),
+        "cannot make {} folds of {} demos in {}",
+        a.folds,
+        demos.len(),
+        a.data.display()
+    );
+    anyhow::ensure!(
+        a.fold < a.folds,
+        "--fold {} is not below --folds {}",
+        a.fold,
+        a.folds
+    );
+    let (train, test) = eval::folds::split(
+        &demos,
+        a.folds,
+        a.fold,
+        a.seed,
+        eval::order_seed(a.seed, a.fold, 0),
+    );
+    data::jsonl::save(&a.train, &train).with_context(|| "writing the training fold")?;
+    data::jsonl::save(&a.test, &test).with_context(|| "writing the test fold")?;
+    eprintln!(
+        "fold {} of {}: {} training and {} test demos",
+        a.fold,
+        a.folds,
+        train.len(),
+        test.len()
+    );
+    Ok(())
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    let result = match cli.command {
+        Command::Eval(a) => run_eval(a),
+        Command::Split(a) => run_split(a),
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}
