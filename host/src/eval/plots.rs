@@ -3,6 +3,7 @@
 use std::path::Path;
 
 use plotters::prelude::*;
+use plotters::style::text_anchor::{HPos, Pos, VPos};
 
 use super::report::{Confusion, MdsPoint};
 
@@ -167,36 +168,46 @@ pub fn confusion(path: &Path, c: &Confusion) -> PlotResult {
         .margin(12)
         .x_label_area_size(40)
         .y_label_area_size(100)
-        .build_cartesian_2d(0..n, 0..n)?;
-    let labels = c.labels.clone();
-    let labels_y = c.labels.clone();
+        .build_cartesian_2d(
+            (0..n.max(2) - 1).into_segmented(),
+            (0..n.max(2) - 1).into_segmented(),
+        )?;
+    // A segmented 0..n-1 has n cells. Rows run top to bottom in label order: row r sits at y = n - 1 - r.
+    let name = |v: &SegmentValue<usize>, flip: bool| match v {
+        SegmentValue::CenterOf(i) if *i < n => c.labels[if flip { n - 1 - i } else { *i }].clone(),
+        _ => String::new(),
+    };
     chart
         .configure_mesh()
         .disable_mesh()
         .x_labels(n)
         .y_labels(n)
-        .x_label_formatter(&move |i| labels.get(*i).cloned().unwrap_or_default())
-        .y_label_formatter(&move |i| {
-            labels_y
-                .get(n.saturating_sub(1 + *i))
-                .cloned()
-                .unwrap_or_default()
-        })
+        .x_label_formatter(&|v| name(v, false))
+        .y_label_formatter(&|v| name(v, true))
         .x_desc("recognised")
         .y_desc("true")
         .draw()?;
     for (r, row) in c.percent.iter().enumerate() {
+        let y = n - 1 - r;
         for (col, v) in row.iter().enumerate() {
-            let y = n - 1 - r;
             let shade = (255.0 * (1.0 - v / 100.0)) as u8;
+            let cell = [
+                (SegmentValue::Exact(col), SegmentValue::Exact(y)),
+                (SegmentValue::Exact(col + 1), SegmentValue::Exact(y + 1)),
+            ];
             chart.draw_series(std::iter::once(Rectangle::new(
-                [(col, y), (col + 1, y + 1)],
+                cell,
                 RGBColor(shade, shade, 255).filled(),
             )))?;
+            let ink = if *v > 50.0 { WHITE } else { BLACK };
+            let style = ("sans-serif", 14)
+                .into_font()
+                .color(&ink)
+                .pos(Pos::new(HPos::Center, VPos::Center));
             chart.draw_series(std::iter::once(Text::new(
                 format!("{v:.1}"),
-                (col, y + 1),
-                ("sans-serif", 14),
+                (SegmentValue::CenterOf(col), SegmentValue::CenterOf(y)),
+                style,
             )))?;
         }
     }
