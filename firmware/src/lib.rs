@@ -1,5 +1,38 @@
 //! The marionette controller firmware library (no_std, no alloc).
 //!
-//! Filled by the device-side issue: dispatcher, streaming scorer, player, storage and HAL traits.
+//! ```text
+//!  Link bytes ─▶ SerialPort (COBS frames) ─┐
+//!  CAN (ISO-TP, in the board/emulator) ────┴▶ Device::handle_packet ─▶ dispatch
+//!                                                 ├─ Scorer   (forward state per model, tables read in place)
+//!                                                 ├─ Player   (8 servos, 50 Hz, limits, watchdog) ─▶ Pwm
+//!                                                 └─ Storage  (A/B slots per table kind) ─▶ Flash
+//! ```
+//!
+//! Everything is generic over the HAL traits in [`hal`]: a board implements them over its peripherals,
+//! `hil-sim` over emulated ones. [`fake_flash::FakeNor`] is a NOR flash in RAM with power-cut injection.
+//! `README.md` states the RAM and flash footprint.
 #![no_std]
 #![deny(missing_docs)]
+
+pub mod device;
+pub mod fake_flash;
+pub mod hal;
+pub mod math;
+pub mod player;
+pub mod scorer;
+pub mod storage;
+
+pub use device::{Device, SerialPort};
+pub use hal::{Clock, Flash, FlashError, Link, Pwm};
+pub use marionette_protocol as protocol;
+pub use marionette_protocol::table::{MAX_MODELS, MAX_PROGRAMS, MAX_STATES};
+pub use marionette_protocol::{BestGuess, CHANNELS, MAX_DIM};
+pub use player::{ChannelLimits, Player, PlayerConfig, PlayerState};
+pub use scorer::{forward_step, score_sequence, Forward, Scorer};
+pub use storage::{Slot, Storage, StorageLayout, TableSlots};
+
+/// Firmware version, reported in the hello reply.
+pub const FIRMWARE_VERSION: (u8, u8, u8) = (0, 1, 0);
+
+// The capacities the issue asks for; checked at compile time.
+const _: () = assert!(MAX_MODELS >= 64 && MAX_STATES >= 16 && MAX_DIM >= 4 && CHANNELS == 8);

@@ -1,0 +1,375 @@
+//! The dispatcher: turns packets into replies, drives the scorer, the player and the storage.
+//!
+//! Never panics on any input: every request is checked against the device's state and capacities, and
+//! refused with a [`WireError`] that leaves everything stored as it was.
+
+use marionette_protocol::frame::{
+    check_packet, encode_packet, frame_packet, FrameDecoder, FrameError,
+};
+use marionette_protocol::{
+    Capacities, Direction, Header, HelloReply, Request, Response, TableKind, TableStatus,
+    WireError, MAX_FRAME, MAX_PACKET, PROTOCOL_VERSION,
+};
+
+use crate::hal::{Clock, Flash, Link, Pwm};
+use crate::player::{Player, PlayerConfig};
+use crate::scorer::Scorer;
+use crate::storage::{LayoutError, Storage, StorageLayout};
+use crate::{BestGuess, CHANNELS, FIRMWARE_VERSION, MAX_DIM, MAX_MODELS, MAX_PROGRAMS, MAX_STATES};
+
+#[derive(Debug, Clone, Copy)]
+struct Demo {
+    dim: u8,
+    report_every: u16,
+}
+
+/// The controller: storage, scorer and player over the board's peripherals.
+pub struct Device<F: Flash, P: Pwm, C: Clock> {
+    storage: Storage<F>,
+    scorer: Scorer,
+    player: Player,
+    pwm: P,
+    clock: C,
+    demo: Option<Demo>,
+    last_rx_us: u64,
+}
+
+impl<F: Flash, P: Pwm, C: Clock> Device<F, P, C> {
+    /// Boots: mounts the table slots (newest valid wins) and puts the servos at rest.
+    pub fn new(
+        flash: F,
+        pwm: P,
+        clock: C,
+        layout: StorageLayout,
+        player: PlayerConfig,
+    ) -> Result<Self, LayoutError> {
+        let storage = Storage::mount(flash, layout)?;
+        let mut device = Self {
+            storage,
+            scorer: Scorer::new(),
+            player: Player::new(player),
+            pwm,
+            clock,
+            demo: None,
+            last_rx_us: 0,
+        };
+        device.last_rx_us = device.clock.now_us();
+        device.tick();
+        Ok(device)
+    }
+
+    /// What the device can hold (deterministic: part of the hello reply).
+    pub fn capacities(&self) -> Capacities {
+        Capacities {
+            max_models: MAX_MODELS as u16,
+            max_states: MAX_STATES as u8,
+            max_dim: MAX_DIM as u8,
+            channels: CHANNELS as u8,
+            max_programs: MAX_PROGRAMS as u16,
+            max_model_table: self.storage.models.capacity(),
+            max_motor_table: self.storage.motor.capacity(),
+            max_packet: MAX_PACKET as u16,
+        }
+    }
+
+    /// The reply to a hello.
+    pub fn hello_reply(&self) -> HelloReply {
+        HelloReply {
+            protocol_version: PROTOCOL_VERSION,
+            firmware_version: FIRMWARE_VERSION,
+            capacities: self.capacities(),
+        }
+    }
+
+    /// The storage (tables, flash).
+    pub fn storage(&self) -> &Storage<F> {
+        &self.storage
+    }
+
+    /// The storage, for fault injection.
+    pub fn storage_mut(&mut self) -> &mut Storage<F> {
+        &mut self.storage
+    }
+
+    /// The player.
+    pub fn player(&self) -> &Player {
+        &self.player
+    }
+
+    /// The scorer.
+    pub fn scorer(&self) -> &Scorer {
+        &self.scorer
+    }
+
+    /// The PWM outputs.
+    pub fn pwm(&self) -> &P {
+        &self.pwm
+    }
+
+    /// The clock.
+    pub fn clock(&self) -> &C {
+        &self.clock
+    }
+
+    /// The clock, to advance an emulated one.
+    pub fn clock_mut(&mut self) -> &mut C {
+        &mut self.clock
+    }
+
+    /// Shuts down, giving the peripherals back (a reboot mounts the flash again).
+    pub fn into_parts(self) -> (F, P, C) {
+        (self.storage.into_flash(), self.pwm, self.clock)
+    }
+
+    /// Runs the player; call it at least every 20 ms.
+    pub fn tick(&mut self) {
+        let now = self.clock.now_us();
+        let program = match self.player.state() {
+            crate::PlayerState::Playing { concept_id, .. } => {
+                self.storage.motor_table().and_then(|t| t.find(concept_id))
+            }
+            _ => None,
+        };
+        self.player
+            .tick(program, now, self.last_rx_us, &mut self.pwm);
+    }
+
+    /// Handles one packet (header + body + CRC, no COBS); writes the reply packet into `out` and returns its
+    /// length, or `None` when there is no reply (a streamed frame, or unrecognisable noise).
+    pub fn handle_packet(&mut self, packet: &[u8], out: &mut [u8]) -> Option<usize> {
+        let tag = packet.get(3).copied().unwrap_or(0);
+        let response = match check_packet(packet, Direction::Request) {
+            Ok((header, body)) => match postcard_request(body) {
+                Some(req) => {
+                    self.last_rx_us = self.clock.now_us();
+                    return self
+                        .handle(req)
+                        .and_then(|r| encode_packet(Header::response(header.tag), &r, out).ok());
+                }
+                None => Response::Error(WireError::BadFrame),
+            },
+            Err(FrameError::Version { got, .. }) => Response::Error(WireError::VersionMismatch {
+                device: PROTOCOL_VERSION,
+                host: got as u16,
+            }),
+            Err(FrameError::TooShort { .. } | FrameError::Cobs) => return None,
+            Err(_) => Response::Error(WireError::BadFrame),
+        };
+        encode_packet(Header::response(tag), &response, out).ok()
+    }
+
+    /// Handles one request; `None` when it gets no reply.
+    pub fn handle(&mut self, request: Request) -> Option<Response> {
+        Some(match self.dispatch(request) {
+            Ok(Some(r)) => r,
+            Ok(None) => return None,
+            Err(e) => Response::Error(e),
+        })
+    }
+
+    fn dispatch(&mut self, request: Request) -> Result<Option<Response>, WireError> {
+        let now = self.clock.now_us();
+        let reply = match request {
+            Request::Hello(h) if h.protocol_version != PROTOCOL_VERSION => {
+                return Err(WireError::VersionMismatch {
+                    device: PROTOCOL_VERSION,
+                    host: h.protocol_version,
+                })
+            }
+            Request::Hello(_) => Response::Hello(self.hello_reply()),
+            Request::TableStatus(kind) => Response::TableStatus(TableStatus {
+                kind,
+                active: self.slots(kind).status(),
+            }),
+            Request::TableBegin(b) => {
+                let (slots, flash) = self.storage.slots_mut(b.kind);
+                slots.begin(flash, b.len, b.crc)?;
+                Response::Received { next_offset: 0 }
+            }
+            Request::TableChunk(c) => {
+                let (slots, flash) = self.storage.slots_mut(c.kind);
+                Response::Received {
+                    next_offset: slots.chunk(flash, c.offset, &c.data)?,
+                }
+            }
+            Request::TableVerify(kind) => {
+                self.slots(kind).verify(self.storage.flash())?;
+                Response::Ok
+            }
+            Request::TableActivate(kind) => {
+                let (slots, flash) = self.storage.slots_mut(kind);
+                slots.activate(flash)?;
+                // The old table's bytes are no longer what is active: end what used them.
+                match kind {
+                    TableKind::Models => self.demo = None,
+                    TableKind::Motor => self.player.stop(),
+                }
+                Response::Ok
+            }
+            Request::DemoBegin(d) => {
+                let table = self
+                    .storage
+                    .model_table()
+                    .ok_or(WireError::NoTable(TableKind::Models))?;
+                if let Some(dim) = table.dim().filter(|&dim| dim != d.dim as usize) {
+                    return Err(WireError::DimMismatch {
+                        expected: dim as u8,
+                        got: d.dim,
+                    });
+                }
+                if d.dim == 0 || d.dim as usize > MAX_DIM {
+                    return Err(WireError::DimMismatch {
+                        expected: MAX_DIM as u8,
+                        got: d.dim,
+                    });
+                }
+                self.scorer.begin(&table);
+                self.demo = Some(Demo {
+                    dim: d.dim,
+                    report_every: d.report_every,
+                });
+                Response::Ok
+            }
+            Request::Frame(f) => {
+                let demo = self.demo.ok_or(WireError::Unexpected)?;
+                if f.values.len() != demo.dim as usize {
+                    return Err(WireError::DimMismatch {
+                        expected: demo.dim,
+                        got: f.values.len() as u8,
+                    });
+                }
+                if f.values.iter().any(|v| !v.is_finite()) {
+                    return Err(WireError::NonFinite);
+                }
+                let table = self
+                    .storage
+                    .model_table()
+                    .ok_or(WireError::NoTable(TableKind::Models))?;
+                self.scorer.push(&table, &f.values);
+                let due = demo.report_every > 0
+                    && self
+                        .scorer
+                        .frames()
+                        .is_multiple_of(demo.report_every as u32);
+                match self.scorer.best(&table).filter(|_| due) {
+                    Some((score, name)) => {
+                        let mut n = heapless::String::new();
+                        let _ = n.push_str(name);
+                        Response::Guess(BestGuess {
+                            frames: self.scorer.frames(),
+                            score,
+                            name: n,
+                        })
+                    }
+                    None => return Ok(None),
+                }
+            }
+            Request::DemoEnd => {
+                self.demo.take().ok_or(WireError::Unexpected)?;
+                let table = self
+                    .storage
+                    .model_table()
+                    .ok_or(WireError::NoTable(TableKind::Models))?;
+                Response::Ranking(self.scorer.ranking(&table))
+            }
+            Request::Play(p) => {
+                let table = self
+                    .storage
+                    .motor_table()
+                    .ok_or(WireError::NoTable(TableKind::Motor))?;
+                table
+                    .find(p.concept_id)
+                    .ok_or(WireError::UnknownConcept(p.concept_id))?;
+                self.player.play(p.concept_id, now);
+                Response::Ok
+            }
+            Request::Stop => {
+                self.player.stop();
+                Response::Ok
+            }
+        };
+        Ok(Some(reply))
+    }
+
+    fn slots(&self, kind: TableKind) -> &crate::storage::TableSlots {
+        match kind {
+            TableKind::Models => &self.storage.models,
+            TableKind::Motor => &self.storage.motor,
+        }
+    }
+}
+
+fn postcard_request(body: &[u8]) -> Option<Request> {
+    match postcard::take_from_bytes::<Request>(body) {
+        Ok((r, [])) => Some(r),
+        _ => None,
+    }
+}
+
+/// The serial side of a device: COBS frames in and out over a [`Link`].
+pub struct SerialPort {
+    decoder: FrameDecoder,
+    packet: [u8; MAX_PACKET],
+    frame: [u8; MAX_FRAME],
+}
+
+impl Default for SerialPort {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+impl SerialPort {
+    /// A port with an empty decoder.
+    pub const fn new() -> Self {
+        Self {
+            decoder: FrameDecoder::new(),
+            packet: [0; MAX_PACKET],
+            frame: [0; MAX_FRAME],
+        }
+    }
+
+    /// Feeds received bytes to the device and writes its replies to `link`.
+    pub fn feed<F: Flash, P: Pwm, C: Clock>(
+        &mut self,
+        device: &mut Device<F, P, C>,
+        bytes: &[u8],
+        link: &mut impl Link,
+    ) {
+        for &b in bytes {
+            let reply = match self.decoder.push(b) {
+                None => continue,
+                Some(Ok(packet)) => device.handle_packet(packet, &mut self.packet),
+                Some(Err(FrameError::TooShort { .. } | FrameError::Cobs)) => None,
+                Some(Err(_)) => encode_packet(
+                    Header::response(0),
+                    &Response::Error(WireError::BadFrame),
+                    &mut self.packet,
+                )
+                .ok(),
+            };
+            if let Some(n) = reply {
+                if let Ok(m) = frame_packet(&self.packet[..n], &mut self.frame) {
+                    link.write(&self.frame[..m]);
+                }
+            }
+        }
+    }
+
+    /// Reads what the link has, handles it, and runs the player.
+    pub fn poll<F: Flash, P: Pwm, C: Clock>(
+        &mut self,
+        device: &mut Device<F, P, C>,
+        link: &mut impl Link,
+    ) {
+        let mut buf = [0u8; 64];
+        loop {
+            let n = link.read(&mut buf).min(buf.len());
+            if n == 0 {
+                break;
+            }
+            self.feed(device, &buf[..n], link);
+        }
+        device.tick();
+    }
+}

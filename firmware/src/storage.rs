@@ -1,0 +1,429 @@
+//! A/B table storage: two slots per table kind, so that a power cut at any moment leaves the previous
+//! table working.
+//!
+//! Slot layout (`SLOT_HEADER` = 32 bytes, then the table):
+//!
+//! | offset | size | field                                              |
+//! |--------|------|----------------------------------------------------|
+//! | 0      | 4    | magic `MSLT`                                       |
+//! | 4      | 2    | slot format version (1)                            |
+//! | 6      | 1    | kind (0 models, 1 motor)                           |
+//! | 7      | 1    | 0                                                  |
+//! | 8      | 4    | table length                                       |
+//! | 12     | 4    | CRC-32 of the table                                |
+//! | 16     | 4    | sequence number (larger is newer)                  |
+//! | 20     | 4    | 0                                                  |
+//! | 24     | 4    | CRC-32 of bytes 0..24                              |
+//! | 28     | 4    | 0                                                  |
+//!
+//! An upload erases the inactive slot, programs the table after the header, checks length, CRC and
+//! structure as read back from flash, and only then programs the header: the header is the commit mark.
+//! At boot a slot counts when its header, CRC and structure are all valid; the newest such slot wins.
+
+use marionette_protocol::table::{ModelTable, MotorTable, TableError};
+use marionette_protocol::{crc32, crc32_digest, ActiveTable, TableKind, WireError};
+
+use crate::hal::{Flash, FlashError};
+
+/// Bytes before the table in a slot.
+pub const SLOT_HEADER: usize = 32;
+const SLOT_MAGIC: [u8; 4] = *b"MSLT";
+const SLOT_VERSION: u16 = 1;
+
+/// Where one slot lives in the flash.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Slot {
+    /// First byte (a multiple of the erase size).
+    pub base: usize,
+    /// Size in bytes (a multiple of the erase size).
+    pub size: usize,
+}
+
+/// Where the four slots live.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct StorageLayout {
+    /// The two model table slots.
+    pub models: [Slot; 2],
+    /// The two motor table slots.
+    pub motor: [Slot; 2],
+}
+
+impl StorageLayout {
+    /// The slots packed from offset 0: models A, models B, motor A, motor B.
+    pub const fn packed(model_slot: usize, motor_slot: usize) -> Self {
+        Self {
+            models: [
+                Slot {
+                    base: 0,
+                    size: model_slot,
+                },
+                Slot {
+                    base: model_slot,
+                    size: model_slot,
+                },
+            ],
+            motor: [
+                Slot {
+                    base: 2 * model_slot,
+                    size: motor_slot,
+                },
+                Slot {
+                    base: 2 * model_slot + motor_slot,
+                    size: motor_slot,
+                },
+            ],
+        }
+    }
+
+    /// The default device layout: 2 × 256 KiB for models (64 models of 16 states in 4-D need 194 KiB),
+    /// 2 × 64 KiB for motor programs; 640 KiB in all.
+    pub const DEFAULT: Self = Self::packed(256 * 1024, 64 * 1024);
+
+    /// Bytes the layout needs.
+    pub fn end(&self) -> usize {
+        self.models
+            .iter()
+            .chain(&self.motor)
+            .map(|s| s.base + s.size)
+            .max()
+            .unwrap_or(0)
+    }
+
+    /// True when every slot is sector-aligned, inside `capacity`, larger than a header, and disjoint.
+    pub fn fits(&self, capacity: usize, erase_size: usize) -> bool {
+        let slots = [self.models[0], self.models[1], self.motor[0], self.motor[1]];
+        let aligned = slots.iter().all(|s| {
+            erase_size > 0
+                && s.base % erase_size == 0
+                && s.size % erase_size == 0
+                && s.size > SLOT_HEADER
+        });
+        let inside = slots
+            .iter()
+            .all(|s| s.base.checked_add(s.size).is_some_and(|e| e <= capacity));
+        let disjoint = (0..4).all(|i| {
+            (i + 1..4).all(|j| {
+                slots[i].base + slots[i].size <= slots[j].base
+                    || slots[j].base + slots[j].size <= slots[i].base
+            })
+        });
+        aligned && inside && disjoint
+    }
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+struct Header {
+    len: u32,
+    crc: u32,
+    sequence: u32,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+struct Upload {
+    slot: usize,
+    len: u32,
+    crc: u32,
+    received: u32,
+}
+
+fn kind_byte(kind: TableKind) -> u8 {
+    match kind {
+        TableKind::Models => 0,
+        TableKind::Motor => 1,
+    }
+}
+
+fn header_bytes(kind: TableKind, h: Header) -> [u8; SLOT_HEADER] {
+    let mut b = [0u8; SLOT_HEADER];
+    b[..4].copy_from_slice(&SLOT_MAGIC);
+    b[4..6].copy_from_slice(&SLOT_VERSION.to_le_bytes());
+    b[6] = kind_byte(kind);
+    b[8..12].copy_from_slice(&h.len.to_le_bytes());
+    b[12..16].copy_from_slice(&h.crc.to_le_bytes());
+    b[16..20].copy_from_slice(&h.sequence.to_le_bytes());
+    let crc = crc32(&b[..24]);
+    b[24..28].copy_from_slice(&crc.to_le_bytes());
+    b
+}
+
+fn word(b: &[u8], at: usize) -> u32 {
+    u32::from_le_bytes([b[at], b[at + 1], b[at + 2], b[at + 3]])
+}
+
+/// Checks a table's structure and numbers; returns the record count.
+pub fn validate_table(kind: TableKind, bytes: &[u8]) -> Result<u16, TableError> {
+    match kind {
+        TableKind::Models => ModelTable::parse(bytes).map(|t| t.len() as u16),
+        TableKind::Motor => MotorTable::parse(bytes).map(|t| t.len() as u16),
+    }
+}
+
+/// The two slots of one table kind.
+#[derive(Debug, Clone, Copy)]
+pub struct TableSlots {
+    kind: TableKind,
+    slots: [Slot; 2],
+    active: Option<(usize, Header, u16)>,
+    upload: Option<Upload>,
+}
+
+impl TableSlots {
+    /// Finds the newest valid slot in `flash` (the boot-time scan).
+    pub fn mount(kind: TableKind, slots: [Slot; 2], flash: &impl Flash) -> Self {
+        let mut active = None;
+        for (i, slot) in slots.iter().enumerate() {
+            if let Some((h, count)) = Self::check(kind, *slot, flash.read()) {
+                // Newer by serial-number arithmetic, so the sequence may wrap.
+                if active.is_none_or(|(_, a, _): (usize, Header, u16)| {
+                    (h.sequence.wrapping_sub(a.sequence) as i32) > 0
+                }) {
+                    active = Some((i, h, count));
+                }
+            }
+        }
+        Self {
+            kind,
+            slots,
+            active,
+            upload: None,
+        }
+    }
+
+    /// A slot's header if the whole slot is valid.
+    fn check(kind: TableKind, slot: Slot, mem: &[u8]) -> Option<(Header, u16)> {
+        let b = mem.get(slot.base..slot.base + slot.size)?;
+        let valid = b[..4] == SLOT_MAGIC
+            && u16::from_le_bytes([b[4], b[5]]) == SLOT_VERSION
+            && b[6] == kind_byte(kind)
+            && word(b, 24) == crc32(&b[..24]);
+        if !valid {
+            return None;
+        }
+        let h = Header {
+            len: word(b, 8),
+            crc: word(b, 12),
+            sequence: word(b, 16),
+        };
+        let table = b.get(SLOT_HEADER..SLOT_HEADER.checked_add(h.len as usize)?)?;
+        if crc32(table) != h.crc {
+            return None;
+        }
+        validate_table(kind, table).ok().map(|count| (h, count))
+    }
+
+    /// Largest table a slot takes.
+    pub fn capacity(&self) -> u32 {
+        (self.slots[0].size.min(self.slots[1].size) - SLOT_HEADER) as u32
+    }
+
+    /// The active table's bytes, read in place.
+    pub fn active<'f>(&self, flash: &'f impl Flash) -> Option<&'f [u8]> {
+        let (i, h, _) = self.active?;
+        let base = self.slots[i].base + SLOT_HEADER;
+        flash.read().get(base..base + h.len as usize)
+    }
+
+    /// Identity of the active table.
+    pub fn status(&self) -> Option<ActiveTable> {
+        self.active.map(|(_, h, count)| ActiveTable {
+            sequence: h.sequence,
+            len: h.len,
+            crc: h.crc,
+            count,
+        })
+    }
+
+    /// Starts an upload: erases the inactive slot. The active table is not touched.
+    pub fn begin(&mut self, flash: &mut impl Flash, len: u32, crc: u32) -> Result<(), WireError> {
+        self.upload = None;
+        if len > self.capacity() {
+            return Err(WireError::TableTooLarge {
+                len,
+                max: self.capacity(),
+            });
+        }
+        let slot = match self.active {
+            Some((0, _, _)) => 1,
+            _ => 0,
+        };
+        let s = self.slots[slot];
+        flash.erase(s.base, s.size).map_err(flash_error)?;
+        self.upload = Some(Upload {
+            slot,
+            len,
+            crc,
+            received: 0,
+        });
+        Ok(())
+    }
+
+    /// Appends a chunk; returns the bytes received so far.
+    pub fn chunk(
+        &mut self,
+        flash: &mut impl Flash,
+        offset: u32,
+        data: &[u8],
+    ) -> Result<u32, WireError> {
+        let up = self.upload.as_mut().ok_or(WireError::Unexpected)?;
+        if offset != up.received {
+            return Err(WireError::ChunkOffset {
+                expected: up.received,
+                got: offset,
+            });
+        }
+        let end = offset.saturating_add(data.len() as u32);
+        if end > up.len {
+            return Err(WireError::ChunkOverrun { len: up.len, end });
+        }
+        let at = self.slots[up.slot].base + SLOT_HEADER + offset as usize;
+        if let Err(e) = flash.program(at, data) {
+            self.upload = None;
+            return Err(flash_error(e));
+        }
+        up.received = end;
+        Ok(end)
+    }
+
+    /// Checks the upload as it is in flash: complete, CRC as announced, structure valid.
+    pub fn verify(&self, flash: &impl Flash) -> Result<u16, WireError> {
+        let up = self.upload.ok_or(WireError::Unexpected)?;
+        if up.received != up.len {
+            return Err(WireError::Incomplete {
+                received: up.received,
+                len: up.len,
+            });
+        }
+        let base = self.slots[up.slot].base + SLOT_HEADER;
+        let table = flash
+            .read()
+            .get(base..base + up.len as usize)
+            .ok_or(WireError::Flash)?;
+        let mut digest = crc32_digest();
+        digest.update(table);
+        let actual = digest.finalize();
+        if actual != up.crc {
+            return Err(WireError::TableCrc {
+                expected: up.crc,
+                actual,
+            });
+        }
+        validate_table(self.kind, table).map_err(WireError::Table)
+    }
+
+    /// Verifies the upload, then programs its header: from then on it is the active table.
+    pub fn activate(&mut self, flash: &mut impl Flash) -> Result<ActiveTable, WireError> {
+        self.verify(flash)?;
+        let up = self.upload.take().ok_or(WireError::Unexpected)?;
+        let sequence = self
+            .active
+            .map_or(1, |(_, h, _)| h.sequence.wrapping_add(1));
+        let header = header_bytes(
+            self.kind,
+            Header {
+                len: up.len,
+                crc: up.crc,
+                sequence,
+            },
+        );
+        flash
+            .program(self.slots[up.slot].base, &header)
+            .map_err(flash_error)?;
+        // Read back what the next boot will see.
+        let (h, count) =
+            Self::check(self.kind, self.slots[up.slot], flash.read()).ok_or(WireError::Flash)?;
+        self.active = Some((up.slot, h, count));
+        Ok(ActiveTable {
+            sequence: h.sequence,
+            len: h.len,
+            crc: h.crc,
+            count,
+        })
+    }
+}
+
+fn flash_error(_: FlashError) -> WireError {
+    WireError::Flash
+}
+
+/// Both table kinds over one flash.
+pub struct Storage<F: Flash> {
+    flash: F,
+    /// The model table slots.
+    pub models: TableSlots,
+    /// The motor table slots.
+    pub motor: TableSlots,
+}
+
+/// The layout does not fit the flash.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct LayoutError {
+    /// Bytes the layout needs.
+    pub needed: usize,
+    /// Flash capacity.
+    pub capacity: usize,
+    /// Flash erase size.
+    pub erase_size: usize,
+}
+
+impl core::fmt::Display for LayoutError {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        write!(
+            f,
+            "slot layout needing {} bytes does not fit a flash of {} bytes with {}-byte sectors",
+            self.needed, self.capacity, self.erase_size
+        )
+    }
+}
+
+impl<F: Flash> Storage<F> {
+    /// Mounts the slots of `layout` (the boot-time scan).
+    pub fn mount(flash: F, layout: StorageLayout) -> Result<Self, LayoutError> {
+        if !layout.fits(flash.capacity(), flash.erase_size()) {
+            return Err(LayoutError {
+                needed: layout.end(),
+                capacity: flash.capacity(),
+                erase_size: flash.erase_size(),
+            });
+        }
+        let models = TableSlots::mount(TableKind::Models, layout.models, &flash);
+        let motor = TableSlots::mount(TableKind::Motor, layout.motor, &flash);
+        Ok(Self {
+            flash,
+            models,
+            motor,
+        })
+    }
+
+    /// The flash.
+    pub fn flash(&self) -> &F {
+        &self.flash
+    }
+
+    /// The flash, for fault injection in tests and emulators.
+    pub fn flash_mut(&mut self) -> &mut F {
+        &mut self.flash
+    }
+
+    /// Gives the flash back (to remount it, as a reboot does).
+    pub fn into_flash(self) -> F {
+        self.flash
+    }
+
+    /// The slots of a kind with the flash, borrowed apart.
+    pub fn slots_mut(&mut self, kind: TableKind) -> (&mut TableSlots, &mut F) {
+        match kind {
+            TableKind::Models => (&mut self.models, &mut self.flash),
+            TableKind::Motor => (&mut self.motor, &mut self.flash),
+        }
+    }
+
+    /// The active model table.
+    pub fn model_table(&self) -> Option<ModelTable<'_>> {
+        ModelTable::open(self.models.active(&self.flash)?).ok()
+    }
+
+    /// The active motor table.
+    pub fn motor_table(&self) -> Option<MotorTable<'_>> {
+        MotorTable::open(self.motor.active(&self.flash)?).ok()
+    }
+}

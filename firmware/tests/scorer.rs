@@ -1,0 +1,123 @@
+//! The streaming scorer against an independent f64 log-domain forward pass.
+
+mod common;
+
+use common::{table_of, Hmm, Rng};
+use marionette_firmware::{score_sequence, Scorer};
+use marionette_protocol::table::ModelTable;
+
+fn agree(f32_ll: f32, f64_ll: f64) -> bool {
+    let err = (f32_ll as f64 - f64_ll).abs();
+    f32_ll.is_finite() && err <= (1e-3 * f64_ll.abs()).max(1e-2)
+}
+
+#[test]
+fn matches_the_reference_on_random_models() {
+    let mut rng = Rng(7);
+    for case in 0..120 {
+        let (n, d) = (1 + case % 16, 1 + case % 4);
+        let hmm = Hmm::random(&mut rng, n, d, case % 3 == 0);
+        let bytes = table_of(std::slice::from_ref(&hmm));
+        let table = ModelTable::parse(&bytes).unwrap();
+        let other = Hmm::random(&mut rng, n, d, false);
+        for source in [&hmm, &other] {
+            let x = source.sample(&mut rng, 20 + case * 5);
+            let (got, want) = (
+                score_sequence(&table.model(0).unwrap(), &x),
+                hmm.reference_log_likelihood(&x),
+            );
+            assert!(agree(got, want), "case {case} n {n} d {d}: {got} vs {want}");
+        }
+    }
+}
+
+#[test]
+fn underflowing_frames_fall_back_to_the_log_domain() {
+    // Left-to-right model; data from far away and from the last state first: the reachable states have
+    // negligible density, so the scaled step's c_t underflows.
+    let mut rng = Rng(3);
+    let hmm = Hmm::random(&mut rng, 10, 2, true);
+    let bytes = table_of(std::slice::from_ref(&hmm));
+    let table = ModelTable::parse(&bytes).unwrap();
+    let m = table.model(0).unwrap();
+    let mut x: Vec<f32> = vec![];
+    for t in 0..60 {
+        let s = 9 - (t / 6);
+        x.extend([
+            hmm.means[s * 2] as f32 + 0.1,
+            hmm.means[s * 2 + 1] as f32 - 0.1,
+        ]);
+    }
+    let (got, want) = (score_sequence(&m, &x), hmm.reference_log_likelihood(&x));
+    assert!(agree(got, want), "{got} vs {want}");
+    // Huge but finite features stay finite.
+    let huge = [1e30f32, -1e30, 3e38, -3e38];
+    assert!(score_sequence(&m, &huge).is_finite());
+}
+
+#[test]
+fn streaming_ranking_matches_the_reference_ranking() {
+    let mut rng = Rng(11);
+    let hmms: Vec<Hmm> = (0..12)
+        .map(|i| Hmm::random(&mut rng, 10, 2, i % 2 == 0))
+        .collect();
+    let bytes = table_of(&hmms);
+    let table = ModelTable::parse(&bytes).unwrap();
+    let x = hmms[5].sample(&mut rng, 80);
+    let mut scorer = Scorer::new();
+    scorer.begin(&table);
+    for f in x.chunks_exact(2) {
+        scorer.push(&table, f);
+    }
+    let ranking = scorer.ranking(&table);
+    assert_eq!(ranking.frames, 80);
+    let mut want: Vec<(usize, f64)> = hmms
+        .iter()
+        .map(|h| h.reference_log_likelihood(&x))
+        .enumerate()
+        .collect();
+    want.sort_by(|a, b| b.1.total_cmp(&a.1));
+    let got: Vec<u16> = ranking.scores.iter().map(|s| s.model_id).collect();
+    let want_ids: Vec<u16> = want.iter().map(|w| w.0 as u16).collect();
+    assert_eq!(got, want_ids);
+    for s in &ranking.scores {
+        assert!(agree(
+            s.log_likelihood,
+            hmms[s.model_id as usize].reference_log_likelihood(&x)
+        ));
+    }
+    assert_eq!(ranking.best_name, common::NAMES[want[0].0 % 6]);
+    let (best, name) = scorer.best(&table).unwrap();
+    assert_eq!(
+        (best.model_id, name),
+        (want[0].0 as u16, common::NAMES[want[0].0 % 6])
+    );
+}
+
+#[test]
+fn ties_rank_by_model_id() {
+    let mut rng = Rng(1);
+    let h = Hmm::random(&mut rng, 3, 2, false);
+    let bytes = table_of(&[h.clone(), h.clone(), h]);
+    let table = ModelTable::parse(&bytes).unwrap();
+    let mut scorer = Scorer::new();
+    scorer.begin(&table);
+    scorer.push(&table, &[0.5, 0.5]);
+    let ids: Vec<u16> = scorer
+        .ranking(&table)
+        .scores
+        .iter()
+        .map(|s| s.model_id)
+        .collect();
+    assert_eq!(ids, [0, 1, 2]);
+}
+
+#[test]
+fn ram_per_scorer_is_the_forward_state_only() {
+    // 64 models × (16 alphas + 1 log-likelihood) × 4 bytes, plus two counters.
+    assert!(
+        std::mem::size_of::<Scorer>() <= 64 * 17 * 4 + 16,
+        "{}",
+        std::mem::size_of::<Scorer>()
+    );
+}
