@@ -247,6 +247,13 @@ impl HmmConfig {
         ))
     }
 
+    /// The covariance prior's isotropic variance `f` and strength `τ` (frames) for this data, so that
+    /// another implementation can be given the same objective.
+    pub fn prior_of(&self, seqs: &[Sequence], weights: &[f64]) -> (f64, f64) {
+        let p = self.prior(seqs, weights, seqs.first().map_or(1, |s| s.dim()));
+        (p.floor, p.frames)
+    }
+
     fn prior(&self, seqs: &[Sequence], weights: &[f64], d: usize) -> CovPrior {
         let (_, var, mean_sq) = moments(seqs, weights, d);
         let mean_var = var.iter().sum::<f64>() / d as f64;

@@ -1,0 +1,14 @@
+#!/usr/bin/env bash
+# Our HMMs against hmmlearn on the same demos, model and initial parameters (see hmmlearn_bench.py).
+# Makes its own virtual environment in bench/.venv. Usage: bench/hmmlearn_bench.sh [N_TRAIN] [ITERS] [N_SCORE]
+set -euo pipefail
+cd "$(dirname "$0")/.."
+if [ ! -x bench/.venv/bin/python ]; then
+  python3 -m venv bench/.venv
+  bench/.venv/bin/pip install -q "hmmlearn==0.3.3" numpy
+fi
+cargo build --release -q -p marionette-host --example hmm_bench
+out=$(mktemp -d)
+target/release/examples/hmm_bench data/dollar1/relational.jsonl "${1:-40}" "${2:-10}" "${3:-1000}" "$out/ours.json"
+bench/.venv/bin/python bench/hmmlearn_bench.py "$out/ours.json"
+rm -rf "$out"
