@@ -1,0 +1,367 @@
+//! The dispatcher end to end: frames in, replies out, over the serial port and as bare packets.
+
+mod common;
+
+use common::{table_of, Hmm, RecordingPwm, Rng, TestClock, VecLink};
+use marionette_firmware::fake_flash::FakeNor;
+use marionette_firmware::{Device, PlayerConfig, PlayerState, SerialPort, StorageLayout};
+use marionette_protocol::host::{encode_request, request_packet, ResponseReader};
+use marionette_protocol::table::{motor_table, table_chunks, ModelTable, ProgramSpec};
+use marionette_protocol::*;
+use proptest::prelude::*;
+
+type Dev<'a> = Device<FakeNor<'a>, RecordingPwm, TestClock>;
+
+const SMALL: StorageLayout = StorageLayout::packed(64 * 1024, 8 * 1024);
+
+fn device(mem: &mut [u8], layout: StorageLayout) -> Dev<'_> {
+    Device::new(
+        FakeNor::new(mem, 4096),
+        RecordingPwm::default(),
+        TestClock::default(),
+        layout,
+        PlayerConfig::DEFAULT,
+    )
+    .unwrap()
+}
+
+/// Sends requests over the serial port; returns every reply.
+fn exchange(dev: &mut Dev<'_>, port: &mut SerialPort, reqs: &[Request]) -> Vec<Response> {
+    let mut link = VecLink::default();
+    for (i, r) in reqs.iter().enumerate() {
+        link.incoming.extend(encode_request(i as u8, r).unwrap());
+    }
+    port.poll(dev, &mut link);
+    ResponseReader::new()
+        .feed(&link.outgoing)
+        .into_iter()
+        .map(|r| r.unwrap().1)
+        .collect()
+}
+
+fn hmms() -> Vec<Hmm> {
+    let mut rng = Rng(21);
+    (0..6)
+        .map(|i| Hmm::random(&mut rng, 5, 2, i % 2 == 1))
+        .collect()
+}
+
+#[test]
+fn hello_reply_is_the_golden_vector() {
+    let mut mem = vec![0xFF; StorageLayout::DEFAULT.end()];
+    let mut dev = device(&mut mem, StorageLayout::DEFAULT);
+    let mut link = VecLink {
+        incoming: encode_request(
+            0,
+            &Request::Hello(Hello {
+                protocol_version: 1,
+            }),
+        )
+        .unwrap(),
+        ..Default::default()
+    };
+    SerialPort::new().poll(&mut dev, &mut link);
+    // protocol/tests/golden.rs REPLY_FRAME.
+    let golden =
+        "04 4d 01 02 01 02 01 02 01 12 40 10 04 08 40 e0 ff 0f e0 ff 03 80 08 f2 58 92 16 00";
+    let golden: Vec<u8> = golden
+        .split(' ')
+        .map(|b| u8::from_str_radix(b, 16).unwrap())
+        .collect();
+    assert_eq!(link.outgoing, golden);
+}
+
+#[test]
+fn a_stale_host_gets_a_version_mismatch() {
+    let mut mem = vec![0xFF; SMALL.end()];
+    let mut dev = device(&mut mem, SMALL);
+    let r = dev.handle(Request::Hello(Hello {
+        protocol_version: 2,
+    }));
+    assert_eq!(
+        r,
+        Some(Response::Error(WireError::VersionMismatch {
+            device: 1,
+            host: 2
+        }))
+    );
+    // A packet whose header says version 0.
+    let mut p = request_packet(5, &Request::Stop).unwrap();
+    p[1] = 0;
+    let n = p.len() - 4;
+    let crc = crc32(&p[..n]).to_le_bytes();
+    p[n..].copy_from_slice(&crc);
+    let mut out = [0u8; MAX_PACKET];
+    let len = dev.handle_packet(&p, &mut out).unwrap();
+    let (h, r) = host::decode_response(&out[..len]).unwrap();
+    assert_eq!(
+        (h.tag, r),
+        (
+            5,
+            Response::Error(WireError::VersionMismatch { device: 1, host: 0 })
+        )
+    );
+}
+
+#[test]
+fn upload_score_and_play_over_the_serial_port() {
+    let mut mem = vec![0xFF; SMALL.end()];
+    let mut dev = device(&mut mem, SMALL);
+    let mut port = SerialPort::new();
+    let hmms = hmms();
+    let table = table_of(&hmms);
+    let replies = exchange(
+        &mut dev,
+        &mut port,
+        &table_chunks(TableKind::Models, &table),
+    );
+    assert_eq!(replies.last(), Some(&Response::Ok), "{replies:?}");
+    let kf = [[1200u16; 8], [1800; 8]];
+    let motor = motor_table(&[ProgramSpec {
+        concept_id: 2,
+        frame_rate_hz: 2,
+        keyframes: &kf,
+    }])
+    .unwrap();
+    assert_eq!(
+        exchange(&mut dev, &mut port, &table_chunks(TableKind::Motor, &motor)).last(),
+        Some(&Response::Ok)
+    );
+
+    let mut rng = Rng(5);
+    let x = hmms[3].sample(&mut rng, 30);
+    let mut reqs = vec![Request::DemoBegin(DemoBegin {
+        dim: 2,
+        report_every: 10,
+    })];
+    reqs.extend(x.chunks_exact(2).map(|f| {
+        Request::Frame(FeatureFrame {
+            values: heapless::Vec::from_slice(f).unwrap(),
+        })
+    }));
+    reqs.push(Request::DemoEnd);
+    let replies = exchange(&mut dev, &mut port, &reqs);
+    assert_eq!(
+        replies.len(),
+        1 + 3 + 1,
+        "ok, three guesses, ranking: {replies:?}"
+    );
+    let Response::Ranking(ranking) = replies.last().unwrap() else {
+        panic!("{replies:?}")
+    };
+    let t = ModelTable::parse(&table).unwrap();
+    let want = marionette_firmware::score_sequence(
+        &t.model(ranking.scores[0].model_id as usize).unwrap(),
+        &x,
+    );
+    assert_eq!(ranking.scores[0].log_likelihood, want);
+    assert_eq!(ranking.scores.len(), 6);
+    assert!(
+        matches!(&replies[3], Response::Guess(g) if g.frames == 30 && g.score == ranking.scores[0])
+    );
+
+    assert_eq!(
+        exchange(
+            &mut dev,
+            &mut port,
+            &[Request::Play(Play { concept_id: 2 })]
+        ),
+        vec![Response::Ok]
+    );
+    assert!(matches!(
+        dev.player().state(),
+        PlayerState::Playing { concept_id: 2, .. }
+    ));
+    assert_eq!(
+        exchange(
+            &mut dev,
+            &mut port,
+            &[Request::Play(Play { concept_id: 9 })]
+        ),
+        vec![Response::Error(WireError::UnknownConcept(9))]
+    );
+    assert_eq!(
+        exchange(&mut dev, &mut port, &[Request::Stop]),
+        vec![Response::Ok]
+    );
+    assert_eq!(dev.player().state(), PlayerState::Idle);
+}
+
+#[test]
+fn requests_out_of_place_are_refused() {
+    let mut mem = vec![0xFF; SMALL.end()];
+    let mut dev = device(&mut mem, SMALL);
+    let frame = Request::Frame(FeatureFrame {
+        values: heapless::Vec::from_slice(&[1.0, 2.0]).unwrap(),
+    });
+    assert_eq!(
+        dev.handle(frame.clone()),
+        Some(Response::Error(WireError::Unexpected))
+    );
+    assert_eq!(
+        dev.handle(Request::DemoBegin(DemoBegin {
+            dim: 2,
+            report_every: 0
+        })),
+        Some(Response::Error(WireError::NoTable(TableKind::Models)))
+    );
+    for r in table_chunks(TableKind::Models, &table_of(&hmms())) {
+        dev.handle(r);
+    }
+    assert_eq!(
+        dev.handle(Request::DemoBegin(DemoBegin {
+            dim: 3,
+            report_every: 0
+        })),
+        Some(Response::Error(WireError::DimMismatch {
+            expected: 2,
+            got: 3
+        }))
+    );
+    assert_eq!(
+        dev.handle(Request::DemoBegin(DemoBegin {
+            dim: 2,
+            report_every: 0
+        })),
+        Some(Response::Ok)
+    );
+    assert_eq!(dev.handle(frame), None, "frames stream without replies");
+    let nan = Request::Frame(FeatureFrame {
+        values: heapless::Vec::from_slice(&[f32::NAN, 0.0]).unwrap(),
+    });
+    assert_eq!(dev.handle(nan), Some(Response::Error(WireError::NonFinite)));
+    let short = Request::Frame(FeatureFrame {
+        values: heapless::Vec::from_slice(&[0.0]).unwrap(),
+    });
+    assert_eq!(
+        dev.handle(short),
+        Some(Response::Error(WireError::DimMismatch {
+            expected: 2,
+            got: 1
+        }))
+    );
+    assert!(matches!(dev.handle(Request::DemoEnd), Some(Response::Ranking(r)) if r.frames == 1));
+    assert_eq!(
+        dev.handle(Request::DemoEnd),
+        Some(Response::Error(WireError::Unexpected))
+    );
+    assert_eq!(
+        dev.handle(Request::TableActivate(TableKind::Motor)),
+        Some(Response::Error(WireError::Unexpected))
+    );
+}
+
+#[test]
+fn a_malformed_table_upload_gets_an_error_reply_and_the_old_table_stays() {
+    let mut mem = vec![0xFF; SMALL.end()];
+    let mut dev = device(&mut mem, SMALL);
+    let good = table_of(&hmms());
+    for r in table_chunks(TableKind::Models, &good) {
+        dev.handle(r);
+    }
+    let before = dev.storage().models.status().unwrap();
+    let mut bad = good.clone();
+    bad[good.len() - 3] = 0xFF; // a NaN in the last log normaliser
+    bad[good.len() - 2] = 0xFF;
+    bad[good.len() - 1] = 0xFF;
+    let replies: Vec<_> = table_chunks(TableKind::Models, &bad)
+        .into_iter()
+        .map(|r| dev.handle(r))
+        .collect();
+    assert!(
+        matches!(
+            replies.last(),
+            Some(Some(Response::Error(WireError::Table(_))))
+        ),
+        "{replies:?}"
+    );
+    let too_big = Request::TableBegin(TableBegin {
+        kind: TableKind::Models,
+        len: 1 << 20,
+        crc: 0,
+    });
+    assert!(matches!(
+        dev.handle(too_big),
+        Some(Response::Error(WireError::TableTooLarge { .. }))
+    ));
+    assert_eq!(dev.storage().models.status(), Some(before));
+}
+
+#[test]
+fn noise_on_the_line_is_answered_and_then_forgotten() {
+    let mut mem = vec![0xFF; SMALL.end()];
+    let mut dev = device(&mut mem, SMALL);
+    let mut link = VecLink::default();
+    let mut bad = encode_request(1, &Request::Stop).unwrap();
+    bad[2] ^= 0x10;
+    link.incoming.extend([0x42, 0x43, 0x00]);
+    link.incoming.extend(bad);
+    link.incoming
+        .extend(encode_request(2, &Request::Stop).unwrap());
+    SerialPort::new().poll(&mut dev, &mut link);
+    let got: Vec<_> = ResponseReader::new()
+        .feed(&link.outgoing)
+        .into_iter()
+        .map(|r| r.unwrap())
+        .collect();
+    assert_eq!(got.len(), 2, "{got:?}");
+    assert_eq!(got[0].1, Response::Error(WireError::BadFrame));
+    assert_eq!((got[1].0.tag, &got[1].1), (2, &Response::Ok));
+}
+
+fn request() -> impl Strategy<Value = Request> {
+    let kind = prop_oneof![Just(TableKind::Models), Just(TableKind::Motor)];
+    let values = proptest::collection::vec(any::<f32>(), 0..=4)
+        .prop_map(|v| heapless::Vec::from_slice(&v).unwrap());
+    let data = proptest::collection::vec(any::<u8>(), 0..=64)
+        .prop_map(|v| heapless::Vec::from_slice(&v).unwrap());
+    prop_oneof![
+        any::<u16>().prop_map(|v| Request::Hello(Hello {
+            protocol_version: v
+        })),
+        kind.clone().prop_map(Request::TableStatus),
+        (kind.clone(), 0u32..5000, any::<u32>())
+            .prop_map(|(kind, len, crc)| Request::TableBegin(TableBegin { kind, len, crc })),
+        (kind.clone(), 0u32..5000, data).prop_map(|(kind, offset, data)| Request::TableChunk(
+            TableChunk { kind, offset, data }
+        )),
+        kind.clone().prop_map(Request::TableVerify),
+        kind.prop_map(Request::TableActivate),
+        (any::<u8>(), any::<u16>())
+            .prop_map(|(dim, report_every)| Request::DemoBegin(DemoBegin { dim, report_every })),
+        values.prop_map(|values| Request::Frame(FeatureFrame { values })),
+        Just(Request::DemoEnd),
+        any::<u16>().prop_map(|c| Request::Play(Play { concept_id: c })),
+        Just(Request::Stop),
+    ]
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: 64, ..ProptestConfig::default() })]
+
+    #[test]
+    fn the_dispatcher_never_panics(reqs in proptest::collection::vec(request(), 1..60), junk in proptest::collection::vec(any::<u8>(), 0..600)) {
+        let mut mem = vec![0xFF; SMALL.end()];
+        let mut dev = device(&mut mem, SMALL);
+        // Start from loaded tables so that scoring and playing paths are reached too.
+        for r in table_chunks(TableKind::Models, &table_of(&hmms())) {
+            dev.handle(r);
+        }
+        let kf = [[1500u16; 8]];
+        let motor = motor_table(&[ProgramSpec { concept_id: 1, frame_rate_hz: 5, keyframes: &kf }]).unwrap();
+        for r in table_chunks(TableKind::Motor, &motor) {
+            dev.handle(r);
+        }
+        let mut port = SerialPort::new();
+        let mut link = VecLink { incoming: junk, ..Default::default() };
+        port.poll(&mut dev, &mut link);
+        for r in reqs {
+            dev.clock().advance(7_000);
+            let _ = dev.handle(r.clone());
+            let mut link = VecLink { incoming: encode_request(0, &r).unwrap(), ..Default::default() };
+            port.poll(&mut dev, &mut link);
+        }
+        let st = dev.storage().models.status();
+        prop_assert!(st.is_some(), "a valid model table is always active");
+    }
+}
