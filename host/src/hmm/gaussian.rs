@@ -121,6 +121,15 @@ impl Gaussian {
     #[inline]
     pub fn log_density(&self, x: &[f64]) -> f64 {
         let d = self.mean.len();
+        if d == 2 {
+            // The common case (2-D displacements), unrolled: it is most of the scoring time.
+            let (a, b) = (x[0] - self.mean[0], x[1] - self.mean[1]);
+            let (u0, u1) = (
+                self.prec_chol[0] * a,
+                self.prec_chol[2] * a + self.prec_chol[3] * b,
+            );
+            return (self.log_norm - 0.5 * (u0 * u0 + u1 * u1)).max(-1e300);
+        }
         let mut q = 0.0;
         for i in 0..d {
             let row = &self.prec_chol[i * d..i * d + i + 1];

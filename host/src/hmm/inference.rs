@@ -40,8 +40,8 @@ fn step(pred: &[f64], logb: &[f64], alpha: &mut [f64]) -> (f64, f64) {
     }
     let mut c = 0.0;
     for ((a, p), &l) in alpha.iter_mut().zip(pred).zip(logb) {
-        // States that cannot be occupied (p = 0) may have l > m: cap the exponent so that 0 · ∞ never occurs.
-        *a = p * (l - m).min(0.0).exp();
+        // States that cannot be occupied (p = 0) may have l > m: they stay at zero (and cost no exp).
+        *a = if *p > 0.0 { p * (l - m).exp() } else { 0.0 };
         c += *a;
     }
     if c < UNDERFLOW {
@@ -69,16 +69,32 @@ fn step(pred: &[f64], logb: &[f64], alpha: &mut [f64]) -> (f64, f64) {
     (m + c.ln(), m)
 }
 
-/// `pred_j = Σ_i alpha_i a_ij`.
+/// The columns `[lo, hi)` outside which each row of `trans` is zero (a left-to-right model's band).
+pub(crate) fn row_spans(trans: &[f64], n: usize) -> Vec<(usize, usize)> {
+    trans
+        .chunks(n)
+        .map(|row| {
+            match (
+                row.iter().position(|&a| a > 0.0),
+                row.iter().rposition(|&a| a > 0.0),
+            ) {
+                (Some(lo), Some(hi)) => (lo, hi + 1),
+                _ => (0, 0),
+            }
+        })
+        .collect()
+}
+
+/// `pred_j = Σ_i alpha_i a_ij`, visiting only each row's non-zero span.
 #[inline]
-fn predict(alpha: &[f64], trans: &[f64], pred: &mut [f64]) {
+fn predict(alpha: &[f64], trans: &[f64], spans: &[(usize, usize)], pred: &mut [f64]) {
     let n = alpha.len();
     pred.iter_mut().for_each(|p| *p = 0.0);
-    for (i, &a) in alpha.iter().enumerate() {
+    for (i, (&a, &(lo, hi))) in alpha.iter().zip(spans).enumerate() {
         if a == 0.0 {
             continue;
         }
-        for (p, &t) in pred.iter_mut().zip(&trans[i * n..(i + 1) * n]) {
+        for (p, &t) in pred[lo..hi].iter_mut().zip(&trans[i * n + lo..i * n + hi]) {
             *p += a * t;
         }
     }
@@ -91,14 +107,16 @@ pub fn log_likelihood(hmm: &GaussianHmm, x: &Sequence) -> f64 {
     let mut buf = vec![0.0; 3 * n];
     let (alpha, rest) = buf.split_at_mut(n);
     let (pred, logb) = rest.split_at_mut(n);
+    let spans = row_spans(hmm.trans(), n);
     pred.copy_from_slice(hmm.start());
     let mut ll = 0.0;
     for (t, o) in x.frames().enumerate() {
         if t > 0 {
-            predict(alpha, hmm.trans(), pred);
+            predict(alpha, hmm.trans(), &spans, pred);
         }
-        for (l, g) in logb.iter_mut().zip(hmm.states()) {
-            *l = g.log_density(o);
+        for ((l, g), p) in logb.iter_mut().zip(hmm.states()).zip(pred.iter()) {
+            // `step` ignores the densities of states that cannot be occupied.
+            *l = if *p > 0.0 { g.log_density(o) } else { 0.0 };
         }
         ll += step(pred, logb, alpha).0;
     }
@@ -113,10 +131,11 @@ pub fn forward(hmm: &GaussianHmm, log_b: &[f64]) -> Forward {
     let mut log_scale = Vec::with_capacity(t_len);
     let mut shift = Vec::with_capacity(t_len);
     let mut pred = hmm.start().to_vec();
+    let spans = row_spans(hmm.trans(), n);
     for t in 0..t_len {
         if t > 0 {
             let (done, rest) = alpha.split_at_mut(t * n);
-            predict(&done[(t - 1) * n..], hmm.trans(), &mut pred);
+            predict(&done[(t - 1) * n..], hmm.trans(), &spans, &mut pred);
             let (ls, m) = step(&pred, &log_b[t * n..(t + 1) * n], &mut rest[..n]);
             log_scale.push(ls);
             shift.push(m);
