@@ -223,8 +223,8 @@ mod tests {
     fn smoothing_averages_a_centred_window() {
         let v = [1.0, -1.0, 1.0, -1.0, 1.0, 1.0];
         let s = smooth(&v, 2);
-        assert_eq!(s[0], 0.0);
-        assert_eq!(s[5], 1.0);
+        assert_eq!((s[0], s[1], s[5]), (1.0, 0.0, 1.0));
+        assert_eq!(smooth(&v, 3)[1], 1.0 / 3.0);
         assert_eq!(smooth(&v, 1), v.to_vec());
     }
 }

@@ -9,6 +9,10 @@ use super::{GaussianHmm, Sequence};
 
 /// A frame whose scaled mass falls below this is recomputed in the log domain.
 const UNDERFLOW: f64 = 1e-200;
+/// Scoring drops forward variables below this share of the frame's mass (beam pruning): it changes a
+/// log-likelihood by less than `T · n · 1e-30`, and spares the density and `exp` of states far from the
+/// path, which are most states of a left-to-right model at any frame.
+const PRUNE: f64 = 1e-30;
 
 /// The result of a full forward pass.
 #[derive(Clone, Debug)]
@@ -119,6 +123,10 @@ pub fn log_likelihood(hmm: &GaussianHmm, x: &Sequence) -> f64 {
             *l = if *p > 0.0 { g.log_density(o) } else { 0.0 };
         }
         ll += step(pred, logb, alpha).0;
+        alpha
+            .iter_mut()
+            .filter(|a| **a < PRUNE)
+            .for_each(|a| *a = 0.0);
     }
     ll
 }
