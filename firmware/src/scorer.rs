@@ -20,6 +20,8 @@ use crate::math::{exp, ln};
 pub const MIN_SCALE: f32 = 1e-10;
 /// Below this share of the best density the mixed step may miss terms that underflowed in `pred_j`.
 const MIN_MIXED_LOG: f32 = -69.0; // ln 1e-30
+/// `libm::expf(x)` is 0 for every `x` below this (it underflows past the smallest subnormal).
+const EXP_ZERO_BELOW: f32 = -104.0;
 /// Largest quadratic form used; keeps log-densities finite for huge (finite) features.
 const MAX_QUADRATIC: f32 = 1e30;
 
@@ -56,40 +58,169 @@ impl Default for Forward {
     }
 }
 
-/// `log b_j(x)` for every state into `out[..n]`.
-#[inline(always)]
-fn log_densities(m: &ModelView<'_>, x: &[f32], out: &mut [f32; MAX_STATES]) -> usize {
-    let n = m.n_states.min(MAX_STATES);
-    let d = m.dim.min(x.len()).min(MAX_DIM);
-    let p = d * (d + 1) / 2;
-    let stride = m.dim * (m.dim + 1) / 2;
-    let mut diff = [0f32; MAX_DIM];
-    for (j, o) in out.iter_mut().enumerate().take(n) {
-        let mu = m.means.slice(j * m.dim, d);
-        for (k, (dk, mk)) in diff.iter_mut().zip(mu.iter()).enumerate() {
-            *dk = x[k] - mk;
+/// A model's arrays as plain f32 slices (the table read in place).
+#[derive(Clone, Copy)]
+struct Arrays<'a> {
+    n: usize,
+    d: usize,
+    log_init: &'a [f32],
+    log_trans: &'a [f32],
+    trans: &'a [f32],
+    means: &'a [f32],
+    chol: &'a [f32],
+    log_norm: &'a [f32],
+}
+
+impl<'a> Arrays<'a> {
+    /// `None` when the table bytes are not 4-byte aligned (or the record is short).
+    #[inline(always)]
+    fn of(m: &ModelView<'a>) -> Option<Self> {
+        let (n, d) = (m.n_states.min(MAX_STATES), m.dim.min(MAX_DIM));
+        let p = d * (d + 1) / 2;
+        Some(Self {
+            n,
+            d,
+            log_init: m.log_init.as_slice()?.get(..n)?,
+            log_trans: m.log_trans.as_slice()?.get(..n * n)?,
+            trans: m.trans.as_slice()?.get(..n * n)?,
+            means: m.means.as_slice()?.get(..n * d)?,
+            chol: m.chol.as_slice()?.get(..n * p)?,
+            log_norm: m.log_norm.as_slice()?.get(..n)?,
+        })
+    }
+}
+
+impl<'a> Arrays<'a> {
+    /// The arrays of a model of `n` states in `d` dimensions starting at word `at` of an aligned table.
+    #[inline(always)]
+    fn at(words: &'a [f32], at: usize, n: usize, d: usize) -> Option<Self> {
+        let p = d * (d + 1) / 2;
+        let w = words.get(at..)?;
+        let (log_init, w) = w.split_at_checked(n)?;
+        let (log_trans, w) = w.split_at_checked(n * n)?;
+        let (trans, w) = w.split_at_checked(n * n)?;
+        let (means, w) = w.split_at_checked(n * d)?;
+        let (chol, w) = w.split_at_checked(n * p)?;
+        let log_norm = w.get(..n)?;
+        Some(Self {
+            n,
+            d,
+            log_init,
+            log_trans,
+            trans,
+            means,
+            chol,
+            log_norm,
+        })
+    }
+}
+
+/// Per-frame scratch, so that the step does not clear arrays per model.
+struct Scratch {
+    dens: [f32; MAX_STATES],
+    next: [f32; MAX_STATES],
+}
+
+impl Scratch {
+    const fn new() -> Self {
+        Self {
+            dens: [0.0; MAX_STATES],
+            next: [0.0; MAX_STATES],
         }
-        let mut u = m.chol.slice(j * stride, p).iter();
+    }
+}
+
+/// Room for the arrays of the largest model, for tables that are not aligned.
+const SCRATCH: usize = MAX_STATES * (2 + 2 * MAX_STATES + MAX_DIM + MAX_DIM * (MAX_DIM + 1) / 2);
+
+/// `log b_j(x)` for every state into `out[..n]`, for a dimension known at compile time (so the quadratic
+/// form is unrolled; see [`log_densities`]).
+#[inline(always)]
+fn log_densities_d<const D: usize, const CLAMP: bool>(
+    a: &Arrays<'_>,
+    x: &[f32],
+    out: &mut [f32; MAX_STATES],
+) {
+    let p = D * (D + 1) / 2;
+    let mut xd = [0f32; D];
+    for (v, &xk) in xd.iter_mut().zip(x) {
+        *v = xk;
+    }
+    for ((o, mu), (u, &ln)) in out
+        .iter_mut()
+        .zip(a.means.chunks_exact(D))
+        .zip(a.chol.chunks_exact(p).zip(a.log_norm))
+    {
+        let mut diff = [0f32; D];
+        for ((dk, &mk), &xk) in diff.iter_mut().zip(mu).zip(&xd) {
+            *dk = xk - mk;
+        }
         let mut q = 0.0;
-        for r in 0..d {
+        let mut at = 0;
+        for r in 0..D {
             let mut z = 0.0;
-            for &dc in &diff[..=r] {
-                z += u.next().unwrap_or(0.0) * dc;
+            for (c, &dc) in diff.iter().enumerate().take(r + 1) {
+                z += u[at + c] * dc;
             }
+            at += r + 1;
             q += z * z;
         }
-        // Also catches NaN (0 * inf when a huge feature overflows).
-        if q.is_nan() || q > MAX_QUADRATIC {
+        // Also catches NaN (0 * inf when a huge feature overflows). The fast path skips this: a NaN or
+        // infinite density there makes c_t NaN or 0, which sends the frame to the clamped slow path.
+        if CLAMP && (q.is_nan() || q > MAX_QUADRATIC) {
             q = MAX_QUADRATIC;
         }
-        *o = m.log_norm.get(j) - 0.5 * q;
+        *o = ln - 0.5 * q;
     }
-    n
+}
+
+/// `log b_j(x) = log_norm_j - 0.5 ||U_j (x - mu_j)||^2` for every state into `out[..n]`; `CLAMP` keeps
+/// every value finite for finite input.
+#[inline(always)]
+fn log_densities<const CLAMP: bool>(a: &Arrays<'_>, x: &[f32], out: &mut [f32; MAX_STATES]) {
+    match a.d {
+        1 => log_densities_d::<1, CLAMP>(a, x, out),
+        2 => log_densities_d::<2, CLAMP>(a, x, out),
+        3 => log_densities_d::<3, CLAMP>(a, x, out),
+        _ => log_densities_d::<4, CLAMP>(a, x, out),
+    }
+}
+
+/// `next_j = sum_i alpha_i a_ij` for `N` states known at compile time: the accumulators stay in FPU
+/// registers and each term costs a load and a multiply-add.
+#[inline(always)]
+fn predict_n<const N: usize>(
+    alpha: &[f32; MAX_STATES],
+    trans: &[f32],
+    next: &mut [f32; MAX_STATES],
+) {
+    let mut acc = [0f32; N];
+    for (row, &ai) in trans.chunks_exact(N).zip(alpha.iter()) {
+        for (s, &t) in acc.iter_mut().zip(row) {
+            *s += ai * t;
+        }
+    }
+    for (v, s) in next.iter_mut().zip(acc) {
+        *v = s;
+    }
+}
+
+/// [`predict_n`] for the model's number of states.
+fn predict(n: usize, alpha: &[f32; MAX_STATES], trans: &[f32], next: &mut [f32; MAX_STATES]) {
+    macro_rules! by_states {
+        ($($n:literal)*) => {
+            match n {
+                $($n => predict_n::<$n>(alpha, trans, next),)*
+                _ => {}
+            }
+        };
+    }
+    by_states!(1 2 3 4 5 6 7 8 9 10 11 12 13 14 15 16);
 }
 
 /// ln(sum exp(v)) of finite-or-minus-infinity values; `-inf` when all are.
 fn log_sum_exp(v: &[f32]) -> f32 {
-    let m = v.iter().copied().fold(f32::NEG_INFINITY, f32::max);
+    let m = max_of(v);
     if m == f32::NEG_INFINITY {
         return m;
     }
@@ -97,26 +228,22 @@ fn log_sum_exp(v: &[f32]) -> f32 {
 }
 
 /// The frame in the log domain, for when the scaled step underflows.
-fn log_domain_step(
-    m: &ModelView<'_>,
-    f: &mut Forward,
-    logb: &[f32; MAX_STATES],
-    n: usize,
-    first: bool,
-) {
+fn log_domain_step(a: &Arrays<'_>, f: &mut Forward, logb: &[f32; MAX_STATES], first: bool) {
+    let n = a.n;
     let mut la = [f32::NEG_INFINITY; MAX_STATES];
+    let mut log_alpha = [f32::NEG_INFINITY; MAX_STATES];
+    for (l, &al) in log_alpha.iter_mut().zip(&f.alpha).take(n) {
+        if al > 0.0 {
+            *l = ln(al);
+        }
+    }
     let mut terms = [f32::NEG_INFINITY; MAX_STATES];
     for j in 0..n {
         let prior = if first {
-            m.log_init.get(j)
+            a.log_init[j]
         } else {
             for (i, t) in terms.iter_mut().enumerate().take(n) {
-                let a = f.alpha[i];
-                *t = if a > 0.0 {
-                    ln(a) + m.log_trans.get(i * n + j)
-                } else {
-                    f32::NEG_INFINITY
-                };
+                *t = log_alpha[i] + a.log_trans[i * n + j];
             }
             log_sum_exp(&terms[..n])
         };
@@ -129,62 +256,137 @@ fn log_domain_step(
         f.log_likelihood += -MAX_QUADRATIC;
         return;
     }
-    for (a, l) in f.alpha.iter_mut().zip(&la).take(n) {
-        *a = exp(l - total);
+    for (al, l) in f.alpha.iter_mut().zip(&la).take(n) {
+        *al = exp(l - total);
     }
     f.log_likelihood += total;
 }
 
 /// One frame of the scaled forward recursion for one model; `first` for the demo's first frame.
 pub fn forward_step(m: &ModelView<'_>, f: &mut Forward, x: &[f32], first: bool) {
-    let mut logb = [0f32; MAX_STATES];
-    let n = log_densities(m, x, &mut logb);
-    let top = logb[..n].iter().copied().fold(f32::NEG_INFINITY, f32::max);
-    let mut next = [0f32; MAX_STATES];
-    if first {
-        for (j, v) in next.iter_mut().enumerate().take(n) {
-            *v = exp(m.log_init.get(j));
+    match Arrays::of(m) {
+        Some(a) if x.len() >= a.d => step(&a, f, x, first, &mut Scratch::new()),
+        Some(_) => {}
+        None => step_unaligned(m, f, x, first),
+    }
+}
+
+/// Copies the arrays of an unaligned table to the stack first (host buffers; never on the device).
+#[inline(never)]
+fn step_unaligned(m: &ModelView<'_>, f: &mut Forward, x: &[f32], first: bool) {
+    let mut buf = [0f32; SCRATCH];
+    let mut at = 0;
+    let parts = [
+        m.log_init,
+        m.log_trans,
+        m.trans,
+        m.means,
+        m.chol,
+        m.log_norm,
+    ];
+    let mut ranges = [(0, 0); 6];
+    for (r, part) in ranges.iter_mut().zip(parts) {
+        let n = part.len().min(SCRATCH - at);
+        for (b, v) in buf[at..at + n].iter_mut().zip(part.iter()) {
+            *b = v;
         }
-    } else {
-        for i in 0..n {
-            let ai = f.alpha[i];
-            if ai == 0.0 {
-                continue;
-            }
-            for (v, a) in next.iter_mut().zip(m.trans.slice(i * n, n).iter()) {
-                *v += ai * a;
-            }
+        *r = (at, at + n);
+        at += n;
+    }
+    let s = |k: usize| &buf[ranges[k].0..ranges[k].1];
+    let (n, d) = (m.n_states.min(MAX_STATES), m.dim.min(MAX_DIM));
+    let a = Arrays {
+        n,
+        d,
+        log_init: s(0),
+        log_trans: s(1),
+        trans: s(2),
+        means: s(3),
+        chol: s(4),
+        log_norm: s(5),
+    };
+    let complete = a.log_init.len() == n
+        && a.trans.len() == n * n
+        && a.means.len() == n * d
+        && a.log_norm.len() == n;
+    if complete && a.chol.len() == n * d * (d + 1) / 2 && a.log_trans.len() == n * n && x.len() >= d
+    {
+        step(&a, f, x, first, &mut Scratch::new());
+    }
+}
+
+/// The largest of `v` (`f32::max` would call `fmaxf` on the M4); `-inf` for none.
+#[inline(always)]
+fn max_of(v: &[f32]) -> f32 {
+    let mut m = f32::NEG_INFINITY;
+    for &x in v {
+        if x > m {
+            m = x;
         }
     }
+    m
+}
+
+#[inline(always)]
+fn step(a: &Arrays<'_>, f: &mut Forward, x: &[f32], first: bool, scratch: &mut Scratch) {
+    let n = a.n;
+    // Log-densities, then (in place) the scaled products pred_j * b'_j.
+    let Scratch { dens, next } = scratch;
+    log_densities::<false>(a, x, dens);
+    let top = max_of(&dens[..n]);
+    if first {
+        for (v, &l) in next.iter_mut().zip(a.log_init) {
+            *v = exp(l);
+        }
+    } else {
+        predict(n, &f.alpha, a.trans, next);
+    }
     let mut c = 0.0;
-    let mut scaled = [0f32; MAX_STATES];
-    for ((s, v), &lb) in scaled.iter_mut().zip(&next).zip(&logb).take(n) {
-        *s = v * exp(lb - top);
-        c += *s;
+    for (d, &v) in dens.iter_mut().zip(next.iter()).take(n) {
+        // expf is exactly 0 below -104: skip the call for states far from the frame.
+        let z = *d - top;
+        *d = if z > EXP_ZERO_BELOW { v * exp(z) } else { 0.0 };
+        c += *d;
     }
     if c >= MIN_SCALE {
         let inv = 1.0 / c;
-        for (a, v) in f.alpha.iter_mut().zip(&scaled).take(n) {
-            *a = v * inv;
+        for (al, v) in f.alpha.iter_mut().zip(dens.iter()).take(n) {
+            *al = v * inv;
         }
         f.log_likelihood += ln(c) + top;
         return;
     }
+    unscaled_step(a, f, x, next, first);
+}
+
+/// The rare frames whose scale `c_t` is tiny (kept out of line: the common path stays small).
+#[inline(never)]
+fn unscaled_step(
+    a: &Arrays<'_>,
+    f: &mut Forward,
+    x: &[f32],
+    next: &[f32; MAX_STATES],
+    first: bool,
+) {
+    let n = a.n;
+    let mut logb = [0f32; MAX_STATES];
+    log_densities::<true>(a, x, &mut logb);
+    let top = max_of(&logb[..n]);
     // Mixed step: predictions stay linear (they sum to 1), densities go through the log domain.
     let mut la = [f32::NEG_INFINITY; MAX_STATES];
-    for ((l, &v), &lb) in la.iter_mut().zip(&next).zip(&logb).take(n) {
+    for ((l, &v), &lb) in la.iter_mut().zip(next).zip(&logb).take(n) {
         if v > 0.0 {
             *l = ln(v) + (lb - top);
         }
     }
     let total = log_sum_exp(&la[..n]);
     if total >= MIN_MIXED_LOG {
-        for (a, l) in f.alpha.iter_mut().zip(&la).take(n) {
-            *a = exp(l - total);
+        for (al, l) in f.alpha.iter_mut().zip(&la).take(n) {
+            *al = exp(l - total);
         }
         f.log_likelihood += total + top;
     } else {
-        log_domain_step(m, f, &logb, n, first);
+        log_domain_step(a, f, &logb, first);
     }
 }
 
@@ -200,8 +402,25 @@ pub fn score_sequence(m: &ModelView<'_>, frames: &[f32]) -> f32 {
 /// The forward states of every model of a table, for one demonstration at a time.
 pub struct Scorer {
     models: [Forward; MAX_MODELS],
+    places: [Place; MAX_MODELS],
     count: usize,
     frames: u32,
+}
+
+/// Where a model's arrays are in the table (found at [`Scorer::begin`], so frames skip the record parsing).
+#[derive(Debug, Clone, Copy)]
+struct Place {
+    word: u32,
+    n: u8,
+    d: u8,
+}
+
+impl Place {
+    const NONE: Self = Self {
+        word: u32::MAX,
+        n: 0,
+        d: 0,
+    };
 }
 
 impl Default for Scorer {
@@ -215,6 +434,7 @@ impl Scorer {
     pub const fn new() -> Self {
         Self {
             models: [Forward::new(); MAX_MODELS],
+            places: [Place::NONE; MAX_MODELS],
             count: 0,
             frames: 0,
         }
@@ -225,14 +445,40 @@ impl Scorer {
         self.count = table.len().min(MAX_MODELS);
         self.frames = 0;
         self.models = [Forward::new(); MAX_MODELS];
+        for (i, p) in self.places.iter_mut().enumerate().take(self.count) {
+            *p = match (table.model(i), table.arrays_word(i)) {
+                (Some(m), Some(word)) => Place {
+                    word: word as u32,
+                    n: m.n_states as u8,
+                    d: m.dim as u8,
+                },
+                _ => Place::NONE,
+            };
+        }
     }
 
     /// Scores one frame (`x` has the models' dimension) against every model.
     pub fn push(&mut self, table: &ModelTable<'_>, x: &[f32]) {
         let first = self.frames == 0;
-        for (i, f) in self.models.iter_mut().enumerate().take(self.count) {
-            if let Some(m) = table.model(i) {
-                forward_step(&m, f, x, first);
+        let words = table.as_f32();
+        let mut scratch = Scratch::new();
+        let models = self
+            .models
+            .iter_mut()
+            .zip(&self.places)
+            .enumerate()
+            .take(self.count);
+        for (i, (f, p)) in models {
+            let fast =
+                words.and_then(|w| Arrays::at(w, p.word as usize, p.n as usize, p.d as usize));
+            match fast {
+                Some(a) if x.len() >= a.d => step(&a, f, x, first, &mut scratch),
+                Some(_) => {}
+                None => {
+                    if let Some(m) = table.model(i) {
+                        forward_step(&m, f, x, first);
+                    }
+                }
             }
         }
         self.frames = self.frames.saturating_add(1);
@@ -268,7 +514,7 @@ impl Scorer {
                 continue;
             };
             if best.is_none_or(|(b, _)| before(&s, &b)) {
-                best = Some((s, m.name));
+                best = Some((s, m.name()));
             }
         }
         best

@@ -40,3 +40,15 @@ fn the_scorer_uses_libm() {
         assert_eq!(marionette_firmware::math::exp(x), libm::expf(x));
     }
 }
+
+#[test]
+fn expf_is_exactly_zero_where_the_scorer_skips_it() {
+    // The scorer skips expf below -104 and uses 0, so it must be what expf returns there.
+    let mut x = -104.0f32;
+    while x > -400.0 {
+        assert_eq!(libm::expf(x), 0.0, "expf({x})");
+        x = f32::from_bits(x.to_bits() + 1).min(x - 1e-3);
+    }
+    assert_eq!(libm::expf(f32::NEG_INFINITY), 0.0);
+    assert!(libm::expf(-103.0) > 0.0);
+}

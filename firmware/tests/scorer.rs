@@ -114,10 +114,38 @@ fn ties_rank_by_model_id() {
 
 #[test]
 fn ram_per_scorer_is_the_forward_state_only() {
-    // 64 models × (16 alphas + 1 log-likelihood) × 4 bytes, plus two counters.
-    assert!(
-        std::mem::size_of::<Scorer>() <= 64 * 17 * 4 + 16,
-        "{}",
-        std::mem::size_of::<Scorer>()
-    );
+    // 64 models × ((16 alphas + 1 log-likelihood) × 4 bytes + an 8-byte place in the table), two counters.
+    let size = std::mem::size_of::<Scorer>();
+    assert!(size <= 64 * (17 * 4 + 8) + 16, "{size}");
+}
+
+#[test]
+fn unaligned_tables_score_the_same_as_aligned_ones() {
+    let mut rng = Rng(17);
+    for case in 0..4 {
+        let hmm = Hmm::random(&mut rng, 3 + case * 4, 1 + case, case % 2 == 0);
+        let bytes = table_of(std::slice::from_ref(&hmm));
+        // One u32 buffer seen as bytes: the table at a 4-byte boundary, then one byte past it.
+        let mut words = vec![0u32; bytes.len() / 4 + 2];
+        let raw: &mut [u8] = bytemuck::cast_slice_mut(&mut words);
+        raw[4..4 + bytes.len()].copy_from_slice(&bytes);
+        let mut shifted = raw.to_vec();
+        shifted.copy_within(4..4 + bytes.len(), 5);
+        let aligned = ModelTable::parse(&raw[4..4 + bytes.len()]).unwrap();
+        let unaligned = ModelTable::parse(&shifted[5..5 + bytes.len()]).unwrap();
+        assert!(aligned.as_f32().is_some() && unaligned.as_f32().is_none());
+        let x = hmm.sample(&mut rng, 40);
+        let run = |t: &ModelTable<'_>| {
+            let mut s = Scorer::new();
+            s.begin(t);
+            x.chunks_exact(hmm.d).for_each(|f| s.push(t, f));
+            s.log_likelihood(0).unwrap()
+        };
+        let (a, b) = (run(&aligned), run(&unaligned));
+        assert_eq!(a.to_bits(), b.to_bits(), "case {case}: {a} vs {b}");
+        assert_eq!(
+            a.to_bits(),
+            score_sequence(&unaligned.model(0).unwrap(), &x).to_bits()
+        );
+    }
 }

@@ -76,7 +76,7 @@ fn model_table_round_trips_in_place() {
     assert_eq!(t.dim(), Some(2));
     let m = t.model(1).unwrap();
     assert_eq!(
-        (m.id, m.concept_id, m.name, m.n_states, m.dim),
+        (m.id, m.concept_id, m.name(), m.n_states, m.dim),
         (7, 3, "tick", 3, 2)
     );
     assert_eq!(m.means.iter().collect::<Vec<_>>(), b.means);

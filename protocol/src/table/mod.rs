@@ -138,6 +138,17 @@ impl<'a> F32s<'a> {
             .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
     }
 
+    /// The values as a plain slice, when the bytes are 4-byte aligned on a little-endian target (always the
+    /// case for tables in a device's flash slot); `None` otherwise.
+    #[inline(always)]
+    pub fn as_slice(&self) -> Option<&'a [f32]> {
+        if cfg!(target_endian = "little") {
+            bytemuck::try_cast_slice(self.0).ok()
+        } else {
+            None
+        }
+    }
+
     /// Values `from..from + n`, clipped to the array.
     #[inline(always)]
     pub fn slice(&self, from: usize, n: usize) -> F32s<'a> {

@@ -1,6 +1,6 @@
 //! The model table: every HMM the scorer runs, read in place.
 
-use super::{open_header, record, u16_at, F32s, TableError, MAX_MODELS, MAX_STATES};
+use super::{open_header, record, F32s, TableError, MAX_MODELS, MAX_STATES};
 use crate::message::ModelKind;
 use crate::{MAX_DIM, MAX_NAME};
 
@@ -31,8 +31,8 @@ pub struct ModelView<'a> {
     pub kind: ModelKind,
     /// Concept the model belongs to.
     pub concept_id: u16,
-    /// The concept's name (UTF-8, at most 16 bytes).
-    pub name: &'a str,
+    /// The concept's name bytes (UTF-8 in a validated table, at most 16 bytes); see [`ModelView::name`].
+    pub name_bytes: &'a [u8],
     /// Number of states `n`.
     pub n_states: usize,
     /// Feature dimension `d`.
@@ -65,6 +65,13 @@ fn len_of(head: &[u8]) -> usize {
     record_len(head[3] as usize, head[6] as usize)
 }
 
+impl<'a> ModelView<'a> {
+    /// The concept's name; empty when it is not UTF-8 (a validated table always has UTF-8 names).
+    pub fn name(&self) -> &'a str {
+        core::str::from_utf8(self.name_bytes).unwrap_or("")
+    }
+}
+
 impl<'a> ModelTable<'a> {
     /// Opens a table after checking its header and index only (cheap; the scorer calls it per frame).
     /// Use [`ModelTable::validate`] once before trusting the numbers.
@@ -95,6 +102,22 @@ impl<'a> ModelTable<'a> {
         self.bytes
     }
 
+    /// The whole table as f32 words when it is 4-byte aligned on a little-endian target (a table's length
+    /// is always a multiple of 4); lets the scorer take each model's arrays by index.
+    pub fn as_f32(&self) -> Option<&'a [f32]> {
+        F32s(self.bytes).as_slice()
+    }
+
+    /// Where model `i`'s arrays start, in f32 words from the table's start (`None` when the record is out
+    /// of bounds or not 4-byte aligned). The arrays follow in the order of [`ModelView`]'s fields.
+    pub fn arrays_word(&self, i: usize) -> Option<usize> {
+        if i >= self.len() {
+            return None;
+        }
+        let off = super::u32_at(self.bytes, 8 + 4 * i)? as usize + MODEL_RECORD_HEADER;
+        off.is_multiple_of(4).then_some(off / 4)
+    }
+
     /// Feature dimension of the models (all share it); `None` for an empty table.
     pub fn dim(&self) -> Option<usize> {
         self.model(0).map(|m| m.dim)
@@ -119,27 +142,27 @@ impl<'a> ModelTable<'a> {
         if name_len > MAX_NAME {
             return None;
         }
-        let name = core::str::from_utf8(&r[8..8 + name_len]).ok()?;
-        let all = F32s(&r[MODEL_RECORD_HEADER..]);
-        let mut at = 0;
-        let mut take = |k: usize| {
-            let s = all.slice(at, k);
-            at += k;
-            s
-        };
+        let name_bytes = &r[8..8 + name_len];
+        // `record` returned exactly `record_len(n, d)` bytes: the splits below cannot fail.
+        let body = r.get(MODEL_RECORD_HEADER..)?;
+        let (log_init, body) = body.split_at_checked(4 * n)?;
+        let (log_trans, body) = body.split_at_checked(4 * n * n)?;
+        let (trans, body) = body.split_at_checked(4 * n * n)?;
+        let (means, body) = body.split_at_checked(4 * n * d)?;
+        let (chol, log_norm) = body.split_at_checked(4 * n * packed(d))?;
         Some(ModelView {
-            id: u16_at(r, 0)?,
+            id: u16::from_le_bytes([r[0], r[1]]),
             kind,
-            concept_id: u16_at(r, 4)?,
-            name,
+            concept_id: u16::from_le_bytes([r[4], r[5]]),
+            name_bytes,
             n_states: n,
             dim: d,
-            log_init: take(n),
-            log_trans: take(n * n),
-            trans: take(n * n),
-            means: take(n * d),
-            chol: take(n * packed(d)),
-            log_norm: take(n),
+            log_init: F32s(log_init),
+            log_trans: F32s(log_trans),
+            trans: F32s(trans),
+            means: F32s(means),
+            chol: F32s(chol),
+            log_norm: F32s(log_norm),
         })
     }
 
@@ -160,6 +183,9 @@ impl<'a> ModelTable<'a> {
             }
             if (0..i).any(|k| self.model(k).map(|o| o.id) == Some(m.id)) {
                 return Err(TableError::Duplicate { index });
+            }
+            if core::str::from_utf8(m.name_bytes).is_err() {
+                return Err(TableError::BadField { index });
             }
             validate_model(&m, index)?;
         }

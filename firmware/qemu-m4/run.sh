@@ -1,0 +1,37 @@
+#!/usr/bin/env bash
+# Builds the QEMU board binaries and runs them on mps2-an386 (Cortex-M4F) with semihosting:
+#   selftest: the device stack fed a real model table and demo through protocol packets, checked against
+#             the f64 reference of fixtures/generate.py (exits non-zero on any mismatch);
+#   bench:    instructions per feature frame for 12 models x 10 states x 2-D, full covariance, dense
+#             transitions, with -icount shift=0; must stay within INSTRUCTIONS_PER_FRAME_BUDGET (20000).
+# Exits non-zero when a build or run fails, the self-test fails, or the benchmark is over budget.
+set -euo pipefail
+cd "$(dirname "$0")"
+budget=${INSTRUCTIONS_PER_FRAME_BUDGET:-20000}
+
+if ! command -v qemu-system-arm >/dev/null; then
+    echo "run.sh: qemu-system-arm not found (Debian: apt-get install -y qemu-system-arm)" >&2
+    exit 2
+fi
+rustup target add thumbv7em-none-eabihf >/dev/null 2>&1 || true
+
+cargo build --release --bins
+# The runner in .cargo/config.toml starts QEMU; a semihosting exit status becomes QEMU's exit status.
+run() { timeout 120 cargo run --quiet --release --bin "$1"; }
+
+echo "== self-test (qemu mps2-an386)"
+run selftest
+
+echo "== benchmark (qemu mps2-an386, -icount shift=0)"
+out=$(run bench)
+echo "$out"
+n=$(sed -n 's/^instructions_per_frame: \([0-9]*\)$/\1/p' <<<"$out")
+if [ -z "$n" ]; then
+    echo "run.sh: the benchmark printed no instructions_per_frame line" >&2
+    exit 1
+fi
+if [ "$n" -gt "$budget" ]; then
+    echo "run.sh: $n instructions per frame exceeds the budget of $budget" >&2
+    exit 1
+fi
+echo "run.sh: self-test passed; $n instructions per frame (budget $budget)"
