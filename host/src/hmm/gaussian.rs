@@ -118,18 +118,21 @@ impl Gaussian {
     }
 
     /// The log-density at `x` (of length `dim`).
-    #[inline]
+    #[inline(always)]
     pub fn log_density(&self, x: &[f64]) -> f64 {
-        let d = self.mean.len();
-        if d == 2 {
-            // The common case (2-D displacements), unrolled: it is most of the scoring time.
+        if self.mean.len() == 2 {
+            // The common case (2-D displacements), unrolled and inlined: it is much of the scoring time.
             let (a, b) = (x[0] - self.mean[0], x[1] - self.mean[1]);
-            let (u0, u1) = (
-                self.prec_chol[0] * a,
-                self.prec_chol[2] * a + self.prec_chol[3] * b,
-            );
+            let u = &self.prec_chol[..4];
+            let (u0, u1) = (u[0] * a, u[2] * a + u[3] * b);
             return (self.log_norm - 0.5 * (u0 * u0 + u1 * u1)).max(-1e300);
         }
+        self.log_density_any(x)
+    }
+
+    #[inline(never)]
+    fn log_density_any(&self, x: &[f64]) -> f64 {
+        let d = self.mean.len();
         let mut q = 0.0;
         for i in 0..d {
             let row = &self.prec_chol[i * d..i * d + i + 1];

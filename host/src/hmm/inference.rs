@@ -23,6 +23,11 @@ pub struct Forward {
     pub log_scale: Vec<f64>,
     /// The shift `m_t` used at each frame (the largest log-density over states that can be occupied).
     pub shift: Vec<f64>,
+    /// `exp(min(log b_j(o_t) − m_t, 0))`, row-major `T x n`: the shifted emissions that the backward pass
+    /// and the transition posteriors reuse (0 for states that cannot be occupied).
+    pub emit: Vec<f64>,
+    /// The log-densities, `−∞` for states that cannot be occupied.
+    pub log_b: Vec<f64>,
 }
 
 impl Forward {
@@ -91,7 +96,7 @@ pub(crate) fn row_spans(trans: &[f64], n: usize) -> Vec<(usize, usize)> {
 
 /// `pred_j = Σ_i alpha_i a_ij`, visiting only each row's non-zero span.
 #[inline]
-fn predict(alpha: &[f64], trans: &[f64], spans: &[(usize, usize)], pred: &mut [f64]) {
+pub(crate) fn predict(alpha: &[f64], trans: &[f64], spans: &[(usize, usize)], pred: &mut [f64]) {
     let n = alpha.len();
     pred.iter_mut().for_each(|p| *p = 0.0);
     for (i, (&a, &(lo, hi))) in alpha.iter().zip(spans).enumerate() {
@@ -131,32 +136,77 @@ pub fn log_likelihood(hmm: &GaussianHmm, x: &Sequence) -> f64 {
     ll
 }
 
-/// The full forward pass over precomputed log-emissions (`T x n`, from [`GaussianHmm::log_emissions`]).
-pub fn forward(hmm: &GaussianHmm, log_b: &[f64]) -> Forward {
+/// The full forward pass (training's): the log-density of every state that can be occupied at each frame
+/// (`−∞` for the others, which the backward pass then ignores too), pruned like scoring.
+pub fn forward(hmm: &GaussianHmm, x: &Sequence) -> Forward {
     let n = hmm.n_states();
-    let t_len = log_b.len() / n;
+    let t_len = x.len();
+    let mut log_b = vec![f64::NEG_INFINITY; t_len * n];
     let mut alpha = vec![0.0; t_len * n];
+    let mut emit = vec![0.0; t_len * n];
     let mut log_scale = Vec::with_capacity(t_len);
     let mut shift = Vec::with_capacity(t_len);
     let mut pred = hmm.start().to_vec();
     let spans = row_spans(hmm.trans(), n);
     for t in 0..t_len {
         if t > 0 {
-            let (done, rest) = alpha.split_at_mut(t * n);
+            let (done, _) = alpha.split_at(t * n);
             predict(&done[(t - 1) * n..], hmm.trans(), &spans, &mut pred);
-            let (ls, m) = step(&pred, &log_b[t * n..(t + 1) * n], &mut rest[..n]);
-            log_scale.push(ls);
-            shift.push(m);
-        } else {
-            let (ls, m) = step(&pred, &log_b[..n], &mut alpha[..n]);
-            log_scale.push(ls);
-            shift.push(m);
         }
+        let o = x.frame(t);
+        let lb = &mut log_b[t * n..(t + 1) * n];
+        let mut m = f64::NEG_INFINITY;
+        for ((l, p), g) in lb.iter_mut().zip(&pred).zip(hmm.states()) {
+            if *p > 0.0 {
+                *l = g.log_density(o);
+                m = m.max(*l);
+            }
+        }
+        let a = &mut alpha[t * n..(t + 1) * n];
+        let e = &mut emit[t * n..(t + 1) * n];
+        let mut c = 0.0;
+        for (((a, p), e), &l) in a.iter_mut().zip(&pred).zip(e.iter_mut()).zip(lb.iter()) {
+            if *p > 0.0 {
+                *e = (l - m).exp();
+                *a = p * *e;
+                c += *a;
+            }
+        }
+        if c < UNDERFLOW {
+            // Log-domain redo of this frame, and emissions re-shifted to the new reference.
+            let mut lm = f64::NEG_INFINITY;
+            for (a, (p, &l)) in a.iter_mut().zip(pred.iter().zip(lb.iter())) {
+                *a = if *p > 0.0 {
+                    p.ln() + l
+                } else {
+                    f64::NEG_INFINITY
+                };
+                lm = lm.max(*a);
+            }
+            c = 0.0;
+            for a in a.iter_mut() {
+                *a = (*a - lm).exp();
+                c += *a;
+            }
+            m = lm;
+            shifted_emissions(lb, m, e);
+        }
+        let inv = 1.0 / c;
+        for a in a.iter_mut() {
+            *a *= inv;
+            if *a < PRUNE {
+                *a = 0.0;
+            }
+        }
+        log_scale.push(m + c.ln());
+        shift.push(m);
     }
     Forward {
         alpha,
         log_scale,
         shift,
+        emit,
+        log_b,
     }
 }
 
@@ -168,31 +218,49 @@ pub(crate) fn shifted_emissions(log_b: &[f64], shift: f64, out: &mut [f64]) {
     }
 }
 
-/// The backward variables, each frame rescaled to a maximum of 1 (posteriors renormalise per frame, so
-/// the scale is free). A frame whose values underflow is redone in the log domain.
-pub fn backward(hmm: &GaussianHmm, log_b: &[f64], fwd: &Forward) -> Vec<f64> {
+/// The backward pass, each frame rescaled to a maximum of 1 (posteriors renormalise per frame, so the
+/// scale is free).
+#[derive(Clone, Debug)]
+pub struct Backward {
+    /// `β̂_t(i)`, row-major `T x n`.
+    pub beta: Vec<f64>,
+    /// `s_t` with `Σ_j a_ij e_{t+1}(j) β̂_{t+1}(j) = s_t β̂_t(i)` (`e` the forward's shifted emissions), so
+    /// that the transition posteriors of frame `t` normalise by `s_t Σ_i α̂_t(i) β̂_t(i)`; 0 where it
+    /// underflows.
+    pub scale: Vec<f64>,
+}
+
+/// The backward variables; a frame whose values underflow is redone in the log domain.
+pub fn backward(hmm: &GaussianHmm, fwd: &Forward) -> Backward {
     let n = hmm.n_states();
+    let log_b = &fwd.log_b;
     let t_len = log_b.len() / n;
     let mut beta = vec![0.0; t_len * n];
+    let mut scale = vec![1.0; t_len];
     if t_len == 0 {
-        return beta;
+        return Backward { beta, scale };
     }
     beta[(t_len - 1) * n..].iter_mut().for_each(|b| *b = 1.0);
     let mut w = vec![0.0; n];
     let trans = hmm.trans();
+    let spans = row_spans(trans, n);
     for t in (0..t_len - 1).rev() {
         let (now, next) = beta.split_at_mut((t + 1) * n);
         let now = &mut now[t * n..];
         let next = &next[..n];
-        shifted_emissions(&log_b[(t + 1) * n..(t + 2) * n], fwd.shift[t + 1], &mut w);
-        for (wj, b) in w.iter_mut().zip(next) {
-            *wj *= b;
+        for ((wj, b), e) in w
+            .iter_mut()
+            .zip(next)
+            .zip(&fwd.emit[(t + 1) * n..(t + 2) * n])
+        {
+            *wj = e * b;
         }
         let mut top = 0.0f64;
         for (i, b) in now.iter_mut().enumerate() {
-            *b = trans[i * n..(i + 1) * n]
+            let (lo, hi) = spans[i];
+            *b = trans[i * n + lo..i * n + hi]
                 .iter()
-                .zip(&w)
+                .zip(&w[lo..hi])
                 .map(|(a, w)| a * w)
                 .sum();
             top = top.max(*b);
@@ -211,16 +279,22 @@ pub fn backward(hmm: &GaussianHmm, log_b: &[f64], fwd: &Forward) -> Vec<f64> {
                 );
                 lm = lm.max(*b);
             }
-            top = 1.0;
             for b in now.iter_mut() {
                 *b = if lm.is_finite() { (*b - lm).exp() } else { 0.0 };
             }
-        }
-        if top > 0.0 {
-            now.iter_mut().for_each(|b| *b /= top);
+            // β̂ here is Σ a b β / e^lm; in terms of the shifted emissions that is a scale e^(lm − m_{t+1}).
+            scale[t] = if lm.is_finite() {
+                (lm - fwd.shift[t + 1]).exp()
+            } else {
+                0.0
+            };
+        } else {
+            let inv = 1.0 / top;
+            now.iter_mut().for_each(|b| *b *= inv);
+            scale[t] = top;
         }
     }
-    beta
+    Backward { beta, scale }
 }
 
 fn log_sum_exp(it: impl Iterator<Item = f64> + Clone) -> f64 {
@@ -233,10 +307,9 @@ fn log_sum_exp(it: impl Iterator<Item = f64> + Clone) -> f64 {
 
 /// State posteriors `γ_t(i) = P(q_t = i | x)`, row-major `T x n`.
 pub fn posteriors(hmm: &GaussianHmm, x: &Sequence) -> Vec<f64> {
-    let log_b = hmm.log_emissions(x);
-    let fwd = forward(hmm, &log_b);
-    let beta = backward(hmm, &log_b, &fwd);
-    gamma(hmm.n_states(), &fwd.alpha, &beta)
+    let fwd = forward(hmm, x);
+    let bwd = backward(hmm, &fwd);
+    gamma(hmm.n_states(), &fwd.alpha, &bwd.beta)
 }
 
 /// `γ = α̂ β̂`, renormalised per frame (falling back to `α̂` where the product vanishes).

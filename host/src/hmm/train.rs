@@ -10,7 +10,7 @@ use nalgebra::DMatrix;
 use rand::Rng;
 use serde::{Deserialize, Serialize};
 
-use super::inference::{backward, forward, gamma, shifted_emissions};
+use super::inference::{backward, forward, row_spans};
 use super::kmeans;
 use super::{Gaussian, GaussianHmm, HmmError, Sequence};
 
@@ -236,7 +236,7 @@ impl HmmConfig {
                     .map(|g| prior.log_density(g))
                     .sum::<f64>(),
         );
-        hmm.occupancy = stats.occ.iter().map(|o| o / stats.weight).collect();
+        hmm.occupancy = stats.emit.iter().map(|m| m.occ / stats.weight).collect();
         Ok((
             hmm,
             TrainReport {
@@ -297,11 +297,12 @@ fn mean_length(seqs: &[Sequence], weights: &[f64]) -> f64 {
         / w.max(f64::MIN_POSITIVE)
 }
 
-/// Weighted sufficient statistics of one Gaussian: occupancy, first and second moments.
+/// Weighted sufficient statistics of one Gaussian: occupancy, first and second moments (the lower
+/// triangle of `Σ w x xᵀ`, row-major `d x d`).
 pub(crate) struct Moments {
     pub occ: f64,
     pub sum: Vec<f64>,
-    pub sum_sq: DMatrix<f64>,
+    pub sum_sq: Vec<f64>,
 }
 
 impl Moments {
@@ -309,7 +310,7 @@ impl Moments {
         Moments {
             occ: 0.0,
             sum: vec![0.0; d],
-            sum_sq: DMatrix::zeros(d, d),
+            sum_sq: vec![0.0; d * d],
         }
     }
 
@@ -318,9 +319,10 @@ impl Moments {
         let d = x.len();
         self.occ += w;
         for i in 0..d {
-            self.sum[i] += w * x[i];
+            let wx = w * x[i];
+            self.sum[i] += wx;
             for j in 0..=i {
-                self.sum_sq[(i, j)] += w * x[i] * x[j];
+                self.sum_sq[i * d + j] += wx * x[j];
             }
         }
     }
@@ -336,7 +338,7 @@ impl Moments {
         let mut scatter = DMatrix::zeros(d, d);
         for i in 0..d {
             for j in 0..=i {
-                let mut v = self.sum_sq[(i, j)] - self.occ * mean[i] * mean[j];
+                let mut v = self.sum_sq[i * d + j] - self.occ * mean[i] * mean[j];
                 if i == j {
                     v = v.max(0.0);
                 }
@@ -421,7 +423,6 @@ fn initial_transitions(topology: Topology, n: usize, mean_len: f64) -> (Vec<f64>
 pub(crate) struct Stats {
     start: Vec<f64>,
     trans: Vec<f64>,
-    occ: Vec<f64>,
     emit: Vec<Moments>,
     ll: f64,
     frames: f64,
@@ -434,56 +435,90 @@ fn e_step(hmm: &GaussianHmm, seqs: &[Sequence], weights: &[f64]) -> Stats {
     let mut st = Stats {
         start: vec![0.0; n],
         trans: vec![0.0; n * n],
-        occ: vec![0.0; n],
         emit: (0..n).map(|_| Moments::new(d)).collect(),
         ll: 0.0,
         frames: 0.0,
         weight: 0.0,
     };
-    let mut e = vec![0.0; n];
-    let mut xi = vec![0.0; n * n];
-    for (x, &w) in seqs.iter().zip(weights) {
-        if w == 0.0 || x.is_empty() {
+    let mut w = vec![0.0; n];
+    let spans = row_spans(&hmm.trans, n);
+    let ones = vec![1.0; n];
+    let mut acc2 = vec![0.0; if d == 2 { 6 * n } else { 0 }];
+    for (x, &wt) in seqs.iter().zip(weights) {
+        if wt == 0.0 || x.is_empty() {
             continue;
         }
-        let log_b = hmm.log_emissions(x);
-        let fwd = forward(hmm, &log_b);
-        let beta = backward(hmm, &log_b, &fwd);
-        let g = gamma(n, &fwd.alpha, &beta);
-        st.ll += w * fwd.log_likelihood();
-        st.frames += w * x.len() as f64;
-        st.weight += w;
-        for (s, g0) in st.start.iter_mut().zip(&g[..n]) {
-            *s += w * g0;
-        }
+        let fwd = forward(hmm, x);
+        let bwd = backward(hmm, &fwd);
+        let beta = &bwd.beta;
+        st.ll += wt * fwd.log_likelihood();
+        st.frames += wt * x.len() as f64;
+        st.weight += wt;
+        let t_len = x.len();
         for (t, o) in x.frames().enumerate() {
-            for j in 0..n {
-                let gj = g[t * n + j];
-                if gj > 0.0 {
-                    st.occ[j] += w * gj;
-                    st.emit[j].add(o, w * gj);
+            let a = &fwd.alpha[t * n..(t + 1) * n];
+            let b = &beta[t * n..(t + 1) * n];
+            // γ_t = α̂ β̂ / Σ α̂ β̂, or α̂ where the product vanishes (as `inference::gamma`).
+            let dot: f64 = a.iter().zip(b).map(|(a, b)| a * b).sum();
+            let usable = dot > 0.0 && dot.is_finite();
+            let (bs, inv): (&[f64], f64) = if usable { (b, wt / dot) } else { (&ones, wt) };
+            if t == 0 {
+                for ((s, a), b) in st.start.iter_mut().zip(a).zip(bs) {
+                    *s += a * b * inv;
+                }
+            }
+            if d == 2 {
+                // The common case, unrolled into six running sums per state.
+                let (x0, x1) = (o[0], o[1]);
+                for ((acc, a), b) in acc2.chunks_exact_mut(6).zip(a).zip(bs) {
+                    let g = a * b * inv;
+                    let (g0, g1) = (g * x0, g * x1);
+                    acc[0] += g;
+                    acc[1] += g0;
+                    acc[2] += g1;
+                    acc[3] += g0 * x0;
+                    acc[4] += g0 * x1;
+                    acc[5] += g1 * x1;
+                }
+            } else {
+                for ((m, a), b) in st.emit.iter_mut().zip(a).zip(bs) {
+                    let g = a * b * inv;
+                    if g > 0.0 {
+                        m.add(o, g);
+                    }
+                }
+            }
+            // ξ_t(i, j) = α̂_t(i) a_ij e_{t+1}(j) β̂_{t+1}(j) / (s_t Σ α̂_t β̂_t), over each row's band.
+            let total = bwd.scale[t] * dot;
+            if t + 1 < t_len && usable && total > 0.0 && total.is_finite() {
+                let e = &fwd.emit[(t + 1) * n..(t + 2) * n];
+                let next = &beta[(t + 1) * n..(t + 2) * n];
+                for ((wj, e), b) in w.iter_mut().zip(e).zip(next) {
+                    *wj = e * b;
+                }
+                let k = wt / total;
+                for (i, &ai) in a.iter().enumerate() {
+                    if ai == 0.0 {
+                        continue;
+                    }
+                    let (lo, hi) = spans[i];
+                    let coef = ai * k;
+                    let row = &hmm.trans[i * n + lo..i * n + hi];
+                    for ((acc, t), w) in st.trans[i * n + lo..i * n + hi]
+                        .iter_mut()
+                        .zip(row)
+                        .zip(&w[lo..hi])
+                    {
+                        *acc += coef * t * w;
+                    }
                 }
             }
         }
-        for t in 0..x.len().saturating_sub(1) {
-            shifted_emissions(&log_b[(t + 1) * n..(t + 2) * n], fwd.shift[t + 1], &mut e);
-            let b_next = &beta[(t + 1) * n..(t + 2) * n];
-            let mut total = 0.0;
-            for i in 0..n {
-                let a = fwd.alpha[t * n + i];
-                for j in 0..n {
-                    let v = a * hmm.trans[i * n + j] * e[j] * b_next[j];
-                    xi[i * n + j] = v;
-                    total += v;
-                }
-            }
-            if total > 0.0 && total.is_finite() {
-                let scale = w / total;
-                for (acc, v) in st.trans.iter_mut().zip(&xi) {
-                    *acc += v * scale;
-                }
-            }
-        }
+    }
+    for (m, acc) in st.emit.iter_mut().zip(acc2.chunks_exact(6)) {
+        m.occ = acc[0];
+        m.sum = vec![acc[1], acc[2]];
+        m.sum_sq = vec![acc[3], 0.0, acc[4], acc[5]];
     }
     st
 }
