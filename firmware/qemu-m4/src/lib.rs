@@ -45,6 +45,39 @@ pub fn pass() -> ! {
     loop {}
 }
 
+/// Measures the stack: [`StackMeter::paint`] fills the free stack below the caller with a pattern,
+/// [`StackMeter::peak`] finds how deep it was overwritten since.
+pub struct StackMeter {
+    top: usize,
+}
+
+const PAINT: u32 = 0xA5A5_5A5A;
+const PAINT_BYTES: usize = 64 * 1024;
+
+impl StackMeter {
+    /// Paints 64 KiB below the current stack pointer (leaving 256 bytes for this function).
+    #[inline(never)]
+    pub fn paint() -> Self {
+        let top = cortex_m::register::msp::read() as usize - 256;
+        for addr in (top - PAINT_BYTES..top).step_by(4) {
+            // Safety: free stack below the live frames, inside the board's 4 MiB RAM; nothing else uses it.
+            unsafe { core::ptr::write_volatile(addr as *mut u32, PAINT) };
+        }
+        Self { top }
+    }
+
+    /// Bytes of stack used below the painting point since [`StackMeter::paint`].
+    pub fn peak(&self) -> usize {
+        let bottom = self.top - PAINT_BYTES;
+        let first_used = (bottom..self.top)
+            .step_by(4)
+            // Safety: reads the painted region written by `paint`.
+            .find(|&addr| unsafe { core::ptr::read_volatile(addr as *const u32) } != PAINT)
+            .unwrap_or(self.top);
+        self.top - first_used
+    }
+}
+
 /// Reads f32 frames from little-endian bytes.
 pub fn frames(bytes: &[u8]) -> impl Iterator<Item = [f32; 2]> + '_ {
     bytes.chunks_exact(8).map(|b| {

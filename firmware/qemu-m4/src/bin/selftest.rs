@@ -4,14 +4,18 @@
 #![no_std]
 #![no_main]
 
+use core::mem::size_of;
 use cortex_m_rt::entry;
 use cortex_m_semihosting::hprintln;
 use marionette_firmware::fake_flash::FakeNor;
+use marionette_firmware::SerialPort;
 use marionette_firmware::{Device, PlayerConfig, StorageLayout};
 use marionette_protocol::frame::{decode_packet, encode_packet};
 use marionette_protocol::table::{write_motor_table, ProgramSpec};
 use marionette_protocol::*;
-use marionette_qemu_m4::{expected, fail, frames, pass, MemPwm, StepClock, MODELS, SELFTEST};
+use marionette_qemu_m4::{
+    expected, fail, frames, pass, MemPwm, StackMeter, StepClock, MODELS, SELFTEST,
+};
 
 const SECTOR: usize = 4096;
 const LAYOUT: StorageLayout = StorageLayout::packed(4 * SECTOR, SECTOR);
@@ -72,8 +76,26 @@ fn upload(dev: &mut Dev<'_>, kind: TableKind, table: &[u8]) {
 
 #[entry]
 fn main() -> ! {
-    let mut mem = [0xFFu8; 10 * SECTOR];
-    let flash = FakeNor::new(&mut mem, SECTOR);
+    // The flash lives in a static, so that the stack meter sees only what the firmware uses.
+    let Some(mem) = cortex_m::singleton!(: [u8; 10 * SECTOR] = [0xFF; 10 * SECTOR]) else {
+        fail()
+    };
+    let stack = StackMeter::paint();
+    run(mem);
+    hprintln!(
+        "stack_bytes: {} (device calls, with this test's own frames)",
+        stack.peak()
+    );
+    hprintln!(
+        "device_ram_bytes: {} (Device) + {} (SerialPort buffers)",
+        size_of::<Dev<'_>>(),
+        size_of::<SerialPort>()
+    );
+    pass()
+}
+
+fn run(mem: &'static mut [u8]) {
+    let flash = FakeNor::new(mem, SECTOR);
     let Ok(mut dev) = Device::new(
         flash,
         MemPwm::default(),
@@ -203,5 +225,4 @@ fn main() -> ! {
         ranking.frames,
         worst
     );
-    pass()
 }
