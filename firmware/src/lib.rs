@@ -10,7 +10,9 @@
 //!
 //! Everything is generic over the HAL traits in [`hal`]: a board implements them over its peripherals,
 //! `hil-sim` over emulated ones. [`fake_flash::FakeNor`] is a NOR flash in RAM with power-cut injection.
-//! `README.md` states the RAM and flash footprint.
+//! `README.md` (below) states the RAM and flash footprint.
+//!
+#![doc = include_str!("../README.md")]
 #![no_std]
 #![deny(missing_docs)]
 
