@@ -2,7 +2,7 @@
 //!
 //! ```text
 //!  Link bytes ─▶ SerialPort (COBS frames) ─┐
-//!  CAN (ISO-TP, in the board/emulator) ────┴▶ Device::handle_packet ─▶ dispatch
+//!  CAN frames ─▶ CanPort (ISO-TP) ─────────┴▶ Device::handle_packet ─▶ dispatch
 //!                                                 ├─ Scorer   (forward state per model, tables read in place)
 //!                                                 ├─ Player   (8 servos, 50 Hz, limits, watchdog) ─▶ Pwm
 //!                                                 └─ Storage  (A/B slots per table kind) ─▶ Flash
@@ -16,6 +16,7 @@
 #![no_std]
 #![deny(missing_docs)]
 
+pub mod can;
 pub mod device;
 pub mod fake_flash;
 pub mod hal;
@@ -24,6 +25,7 @@ pub mod player;
 pub mod scorer;
 pub mod storage;
 
+pub use can::CanPort;
 pub use device::{Device, SerialPort};
 pub use hal::{Clock, Flash, FlashError, Link, Pwm};
 pub use marionette_protocol as protocol;

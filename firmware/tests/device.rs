@@ -365,3 +365,22 @@ proptest! {
         prop_assert!(st.is_some(), "a valid model table is always active");
     }
 }
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: 512, ..ProptestConfig::default() })]
+
+    /// Bodies of any bytes behind a valid header and CRC: decoded or refused, never a panic.
+    #[test]
+    fn random_bodies_with_valid_crc_never_panic(body in proptest::collection::vec(any::<u8>(), 1..700), tag in any::<u8>()) {
+        let mut mem = vec![0xFF; SMALL.end()];
+        let mut dev = device(&mut mem, SMALL);
+        let mut packet = vec![0x4D, 1, 1, tag];
+        packet.extend_from_slice(&body);
+        let crc = crc32(&packet).to_le_bytes();
+        packet.extend_from_slice(&crc);
+        let mut out = [0u8; MAX_PACKET];
+        if let Some(n) = dev.handle_packet(&packet, &mut out) {
+            prop_assert!(host::decode_response(&out[..n]).is_ok());
+        }
+    }
+}

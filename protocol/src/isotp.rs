@@ -205,11 +205,12 @@ enum TxState {
     Done,
 }
 
-/// Segments one message; the caller sends [`IsoTpSender::next_frame`]s, waiting [`IsoTpSender::st_min_us`]
-/// between them, and hands it the flow-control frames it receives.
-pub struct IsoTpSender<'a> {
+/// The state of one outgoing message, without the message: for a sender that owns its buffer (the
+/// device's reply). [`IsoTpSender`] wraps it with a borrowed message.
+#[derive(Debug, Clone, Copy)]
+pub struct IsoTpCursor {
     config: IsoTpConfig,
-    data: &'a [u8],
+    len: usize,
     pos: usize,
     seq: u8,
     state: TxState,
@@ -217,15 +218,15 @@ pub struct IsoTpSender<'a> {
     st_min_us: u32,
 }
 
-impl<'a> IsoTpSender<'a> {
-    /// A sender for `data` (1..=4095 bytes).
-    pub fn new(config: IsoTpConfig, data: &'a [u8]) -> Result<Self, IsoTpError> {
-        if data.is_empty() || data.len() > MAX_MESSAGE {
-            return Err(IsoTpError::Length(data.len()));
+impl IsoTpCursor {
+    /// A cursor for a message of `len` bytes (1..=4095).
+    pub fn new(config: IsoTpConfig, len: usize) -> Result<Self, IsoTpError> {
+        if len == 0 || len > MAX_MESSAGE {
+            return Err(IsoTpError::Length(len));
         }
         Ok(Self {
             config,
-            data,
+            len,
             pos: 0,
             seq: 1,
             state: TxState::Start,
@@ -234,32 +235,44 @@ impl<'a> IsoTpSender<'a> {
         })
     }
 
-    /// The next frame to send, or `None` while waiting for flow control or when done.
-    pub fn next_frame(&mut self) -> Option<CanFrame> {
+    /// The next frame of `data` (the same message of `len` bytes at every call), or `None` while waiting
+    /// for flow control, when done, or when `data` is not `len` bytes.
+    pub fn next_frame(&mut self, data: &[u8]) -> Option<CanFrame> {
+        if data.len() != self.len {
+            return None;
+        }
         match self.state {
-            TxState::Start if self.data.len() <= 7 => {
+            TxState::Start if self.len <= 7 => {
                 let mut b = [0u8; 8];
-                b[0] = self.data.len() as u8;
-                b[1..=self.data.len()].copy_from_slice(self.data);
+                b[0] = self.len as u8;
+                b[1..=self.len].copy_from_slice(data);
                 self.state = TxState::Done;
-                Some(self.config.frame(&b[..=self.data.len()]))
+                Some(self.config.frame(&b[..=self.len]))
             }
             TxState::Start => {
-                let len = self.data.len();
-                let mut b = [(0x10 | (len >> 8)) as u8, len as u8, 0, 0, 0, 0, 0, 0];
-                b[2..].copy_from_slice(&self.data[..6]);
+                let mut b = [
+                    (0x10 | (self.len >> 8)) as u8,
+                    self.len as u8,
+                    0,
+                    0,
+                    0,
+                    0,
+                    0,
+                    0,
+                ];
+                b[2..].copy_from_slice(&data[..6]);
                 self.pos = 6;
                 self.state = TxState::WaitFlowControl;
                 Some(self.config.frame(&b))
             }
             TxState::Sending => {
-                let take = (self.data.len() - self.pos).min(7);
+                let take = (self.len - self.pos).min(7);
                 let mut b = [0u8; 8];
                 b[0] = 0x20 | self.seq;
-                b[1..=take].copy_from_slice(&self.data[self.pos..self.pos + take]);
+                b[1..=take].copy_from_slice(&data[self.pos..self.pos + take]);
                 self.pos += take;
                 self.seq = (self.seq + 1) & 0x0F;
-                if self.pos == self.data.len() {
+                if self.pos == self.len {
                     self.state = TxState::Done;
                 } else if self.block_left > 0 {
                     self.block_left -= 1;
@@ -314,5 +327,47 @@ impl<'a> IsoTpSender<'a> {
     /// True while the sender needs a flow-control frame before it can go on.
     pub fn is_waiting(&self) -> bool {
         self.state == TxState::WaitFlowControl
+    }
+}
+
+/// Segments one message; the caller sends [`IsoTpSender::next_frame`]s, waiting [`IsoTpSender::st_min_us`]
+/// between them, and hands it the flow-control frames it receives.
+pub struct IsoTpSender<'a> {
+    cursor: IsoTpCursor,
+    data: &'a [u8],
+}
+
+impl<'a> IsoTpSender<'a> {
+    /// A sender for `data` (1..=4095 bytes).
+    pub fn new(config: IsoTpConfig, data: &'a [u8]) -> Result<Self, IsoTpError> {
+        Ok(Self {
+            cursor: IsoTpCursor::new(config, data.len())?,
+            data,
+        })
+    }
+
+    /// The next frame to send, or `None` while waiting for flow control or when done.
+    pub fn next_frame(&mut self) -> Option<CanFrame> {
+        self.cursor.next_frame(self.data)
+    }
+
+    /// Handles a flow-control frame from the peer (other frames are ignored).
+    pub fn on_flow_control(&mut self, data: &[u8]) -> Result<(), IsoTpError> {
+        self.cursor.on_flow_control(data)
+    }
+
+    /// The gap the receiver asked for between consecutive frames, in microseconds.
+    pub fn st_min_us(&self) -> u32 {
+        self.cursor.st_min_us()
+    }
+
+    /// True once every frame has been handed out (or the peer reported overflow).
+    pub fn is_done(&self) -> bool {
+        self.cursor.is_done()
+    }
+
+    /// True while the sender needs a flow-control frame before it can go on.
+    pub fn is_waiting(&self) -> bool {
+        self.cursor.is_waiting()
     }
 }
