@@ -141,7 +141,6 @@ impl<F: Flash, P: Pwm, C: Clock> Device<F, P, C> {
         let response = match check_packet(packet, Direction::Request) {
             Ok((header, body)) => match postcard_request(body) {
                 Some(req) => {
-                    self.last_rx_us = self.clock.now_us();
                     return self
                         .handle(req)
                         .and_then(|r| encode_packet(Header::response(header.tag), &r, out).ok());
@@ -158,8 +157,10 @@ impl<F: Flash, P: Pwm, C: Clock> Device<F, P, C> {
         encode_packet(Header::response(tag), &response, out).ok()
     }
 
-    /// Handles one request; `None` when it gets no reply.
+    /// Handles one request; `None` when it gets no reply. Any request counts as link activity for the
+    /// player's watchdog (during playback a host sends one at least every 500 ms, a `Hello` will do).
     pub fn handle(&mut self, request: Request) -> Option<Response> {
+        self.last_rx_us = self.clock.now_us();
         Some(match self.dispatch(request) {
             Ok(Some(r)) => r,
             Ok(None) => return None,

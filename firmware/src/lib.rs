@@ -19,6 +19,7 @@
 pub mod can;
 pub mod device;
 pub mod fake_flash;
+pub mod forward;
 pub mod hal;
 pub mod math;
 pub mod player;

@@ -384,3 +384,42 @@ proptest! {
         }
     }
 }
+
+#[test]
+fn the_watchdog_rests_the_strings_when_the_host_falls_silent() {
+    let mut mem = vec![0xFF; SMALL.end()];
+    let mut dev = device(&mut mem, SMALL);
+    let kf = [[2000u16; 8]; 50];
+    let motor = motor_table(&[ProgramSpec {
+        concept_id: 4,
+        frame_rate_hz: 1,
+        keyframes: &kf,
+    }])
+    .unwrap();
+    for r in table_chunks(TableKind::Motor, &motor) {
+        dev.handle(r);
+    }
+    assert_eq!(
+        dev.handle(Request::Play(Play { concept_id: 4 })),
+        Some(Response::Ok)
+    );
+    // The host keeps talking for 2 s: the program plays towards 2000 µs.
+    for k in 0..100 {
+        dev.clock().advance(20_000);
+        if k % 10 == 0 {
+            dev.handle(Request::Hello(Hello {
+                protocol_version: 1,
+            }));
+        }
+        dev.tick();
+    }
+    assert!(matches!(dev.player().state(), PlayerState::Playing { .. }));
+    assert_eq!(dev.player().pulses(), [2000; 8]);
+    // Then silence: the watchdog walks back to rest (1500 µs) at 5 µs per frame.
+    for _ in 0..200 {
+        dev.clock().advance(20_000);
+        dev.tick();
+    }
+    assert_eq!(dev.player().pulses(), [1500; 8]);
+    assert_eq!(dev.player().state(), PlayerState::Idle);
+}
