@@ -34,7 +34,9 @@ pub trait Flash {
     fn read(&self) -> &[u8];
     /// Erases the sectors covering `offset..offset + len` (both multiples of [`Flash::erase_size`]).
     fn erase(&mut self, offset: usize, len: usize) -> Result<(), FlashError>;
-    /// Programs `data` at `offset`; every byte there must be erased.
+    /// Programs `data` at `offset`; every byte there must be erased. Storage programs chunks of up to 512
+    /// bytes at 4-byte aligned offsets (only a table's last chunk may end unaligned); a flash with a coarser
+    /// write unit pads or buffers in its implementation.
     fn program(&mut self, offset: usize, data: &[u8]) -> Result<(), FlashError>;
 }
 

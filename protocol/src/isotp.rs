@@ -5,6 +5,8 @@
 //! bytes), `2` consecutive frame (sequence number 1, 2, ... 15, 0, ... in the low nibble, 7 data bytes),
 //! `3` flow control (`0x30` clear to send, `0x31` wait, `0x32` overflow; then block size and STmin).
 //! Frames are padded to 8 bytes with the configured byte, or sent at their natural length.
+//! There are no timers here: a receiver drops a half-received message when a new first or single frame
+//! arrives, and callers that need ISO-TP's N_Cr/N_Bs timeouts keep them themselves.
 
 use crate::can::CanFrame;
 

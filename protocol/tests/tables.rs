@@ -202,3 +202,37 @@ fn table_chunks_cover_the_table() {
         matches!(reqs[0], Request::TableBegin(b) if b.crc == marionette_protocol::crc32(&table))
     );
 }
+
+mod fuzz {
+    use super::*;
+    use proptest::prelude::*;
+
+    proptest! {
+        /// Mutated tables parse or are refused; they never panic, and every model of an accepted table can
+        /// be read.
+        #[test]
+        fn mutated_tables_never_panic(flips in proptest::collection::vec((any::<usize>(), any::<u8>()), 1..8)) {
+            let (a, b) = (owned(0.0), owned(2.0));
+            let mut bytes = model_table(&[spec(&a, 1, "a"), spec(&b, 2, "b")]).unwrap();
+            for (at, v) in flips {
+                let i = at % bytes.len();
+                bytes[i] = v;
+            }
+            if let Ok(t) = ModelTable::parse(&bytes) {
+                for m in t.models() {
+                    prop_assert!(m.log_norm.iter().all(f32::is_finite));
+                }
+            }
+            let _ = MotorTable::parse(&bytes);
+        }
+
+        #[test]
+        fn random_bytes_never_panic(bytes in proptest::collection::vec(any::<u8>(), 0..400)) {
+            let _ = ModelTable::parse(&bytes);
+            let _ = MotorTable::parse(&bytes);
+            if let Ok(t) = ModelTable::open(&bytes) {
+                let _ = t.models().count();
+            }
+        }
+    }
+}
