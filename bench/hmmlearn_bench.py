@@ -60,16 +60,23 @@ for _ in range(3):
     t = time.perf_counter()
     fitted.score(SX, SL)
     score_best = min(score_best, time.perf_counter() - t)
+# Classification needs each sequence's own log-likelihood: one call per sequence, as a user would write it.
+each_best = float("inf")
+for _ in range(3):
+    t = time.perf_counter()
+    lls = [fitted.score(s) for s in score_seqs]
+    each_best = min(each_best, time.perf_counter() - t)
+assert abs(sum(lls) - ours["ours"]["score_total"]) < 1e-6 * abs(sum(lls)), (sum(lls), ours["ours"]["score_total"])
 
 o = ours["ours"]
 h_iter = fit_best / iters
-h_frame_cost = score_best / len(SX)
-o_frame_cost = o["score_seconds"] / o["score_frames"]
 print(f"Baum-Welch: {len(seqs)} sequences, {len(X)} frames, {n} states, full covariance, {iters} iterations")
 print(f"  hmmlearn (scaling): {1000 * h_iter:8.3f} ms per iteration, final log-likelihood per frame {ll_per_frame:.6f}")
 print(f"  marionette:         {1000 * o['seconds_per_iteration']:8.3f} ms per iteration, final log-likelihood per frame {o['final_log_likelihood_per_frame']:.6f}")
 print(f"  speed-up: {h_iter / o['seconds_per_iteration']:.1f}x")
 print(f"Scoring {ours['score_count']} sequences:")
-print(f"  hmmlearn (scaling): {1000 * score_best:8.2f} ms for {len(SX)} frames ({1e9 * h_frame_cost:.0f} ns/frame)")
-print(f"  marionette:         {1000 * o['score_seconds']:8.2f} ms for {o['score_frames']} frames ({1e9 * o_frame_cost:.0f} ns/frame)")
-print(f"  speed-up: {score_best / o['score_seconds']:.1f}x")
+print(f"  hmmlearn (scaling): {1000 * each_best:8.2f} ms, one score() per sequence (per-sequence log-likelihoods, as classification needs)")
+print(f"  hmmlearn (scaling): {1000 * score_best:8.2f} ms, one score(X, lengths) call for all (only their sum)")
+print(f"  marionette:         {1000 * o['score_seconds']:8.2f} ms, each sequence's log-likelihood ({o['score_frames']} frames)")
+print(f"  speed-up: {each_best / o['score_seconds']:.1f}x per sequence, {score_best / o['score_seconds']:.1f}x against the single call")
+print(f"  total log-likelihood: hmmlearn {sum(lls):.6f}, marionette {o['score_total']:.6f}")
