@@ -1,1 +1,28 @@
-//! The emulated controller and marionette (filled by the device-side and marionette issues).
+#![doc = include_str!("../README.md")]
+#![deny(missing_docs)]
+
+pub mod can_adapter;
+pub mod cli;
+pub mod clock;
+pub mod device;
+pub mod emulator;
+pub mod faults;
+pub mod flash;
+pub mod in_process;
+pub mod port;
+pub mod process;
+pub mod pty;
+pub mod pwm;
+pub mod ready;
+pub mod serial;
+
+pub use clock::SimClock;
+pub use device::{lock, BootError, Firmware, FlashBacking, SharedDevice, SimConfig, SimDevice};
+pub use emulator::{Emulator, EmulatorConfig, StartError};
+pub use faults::{FaultConfig, FaultDirection};
+pub use flash::{Power, SimFlash};
+pub use in_process::InProcessSim;
+pub use port::{duplex, BytePort, MemoryPort};
+pub use process::{HilSimProcess, ProcessError, READY_TIMEOUT};
+pub use pwm::{PwmEvent, PwmLog, RecordingPwm};
+pub use ready::{Endpoints, POWER_CUT};

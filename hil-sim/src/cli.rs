@@ -1,0 +1,185 @@
+//! The `hil-sim` command line: options, then the emulator until SIGINT or SIGTERM.
+
+use std::io::Write;
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::time::Duration;
+
+use anyhow::Context;
+use clap::Parser;
+use marionette_protocol::can::{CanIds, DEFAULT_DEVICE_TO_HOST_ID, DEFAULT_HOST_TO_DEVICE_ID};
+use nix::sys::signal::{SigSet, Signal};
+
+use crate::device::{FlashBacking, SimConfig};
+use crate::emulator::{Emulator, EmulatorConfig};
+use crate::faults::{FaultConfig, FaultDirection};
+use crate::ready::POWER_CUT;
+
+/// The emulated marionette controller: the real firmware on emulated flash, PWM and clock, reachable over
+/// a serial pty (COBS frames) and an emulated SLCAN CAN adapter on a second pty (ISO-TP).
+///
+/// When ready it prints on stdout the line `ready`, then `serial PATH`, `can PATH` and `flash PATH`, one
+/// per line; later stdout lines are events (`power-cut`). It runs until SIGINT or SIGTERM, then flushes
+/// the flash file and exits 0 (1 when it cannot start, 2 on bad options).
+#[derive(Debug, Parser)]
+#[command(name = "hil-sim", version)]
+pub struct Args {
+    /// Make PATH a symbolic link to the serial pty (a stale link there is replaced).
+    #[arg(long, value_name = "PATH")]
+    pub serial: Option<PathBuf>,
+    /// Make PATH a symbolic link to the SLCAN adapter's pty.
+    #[arg(long, value_name = "PATH")]
+    pub can: Option<PathBuf>,
+    /// Flash file (created erased when missing; tables survive restarts). Default: a temporary file,
+    /// deleted at exit.
+    #[arg(long, value_name = "FILE")]
+    pub flash: Option<PathBuf>,
+    /// CAN identifier of frames host -> device.
+    #[arg(long, value_name = "ID", value_parser = parse_id, default_value_t = DEFAULT_HOST_TO_DEVICE_ID)]
+    pub can_rx_id: u32,
+    /// CAN identifier of frames device -> host.
+    #[arg(long, value_name = "ID", value_parser = parse_id, default_value_t = DEFAULT_DEVICE_TO_HOST_ID)]
+    pub can_tx_id: u32,
+    /// Use 29-bit CAN identifiers.
+    #[arg(long)]
+    pub can_extended: bool,
+    /// Fault injection: probability that a serial byte is dropped.
+    #[arg(long, value_name = "P", value_parser = parse_probability, default_value_t = 0.0)]
+    pub drop_prob: f64,
+    /// Fault injection: probability that a serial byte gets one bit flipped.
+    #[arg(long, value_name = "P", value_parser = parse_probability, default_value_t = 0.0)]
+    pub flip_prob: f64,
+    /// Fault injection: probability that a serial byte (and those behind it) is delayed.
+    #[arg(long, value_name = "P", value_parser = parse_probability, default_value_t = 0.0)]
+    pub delay_prob: f64,
+    /// Fault injection: how long a delayed byte is held, in milliseconds.
+    #[arg(long, value_name = "MS", default_value_t = 20)]
+    pub delay_ms: u64,
+    /// Fault injection: seed of the serial faults (same seed and traffic, same faults).
+    #[arg(long, value_name = "N", default_value_t = 0)]
+    pub fault_seed: u64,
+    /// Fault injection: which direction of the serial link the faults hit.
+    #[arg(long, value_enum, default_value_t = FaultDirection::Both)]
+    pub fault_dir: FaultDirection,
+    /// Fault injection: cut power during flash program operation N+1 (that write lands half done); the
+    /// device then falls silent, as one without power, until SIGTERM. Restart with the same --flash to
+    /// boot what survived.
+    #[arg(long, value_name = "N")]
+    pub power_cut_after: Option<usize>,
+}
+
+fn parse_id(s: &str) -> Result<u32, String> {
+    let parsed = match s.strip_prefix("0x").or_else(|| s.strip_prefix("0X")) {
+        Some(hex) => u32::from_str_radix(hex, 16),
+        None => s.parse(),
+    };
+    parsed.ok().filter(|&id| id <= 0x1FFF_FFFF).ok_or_else(|| {
+        format!("{s:?} is not a CAN identifier (decimal or 0x-hex, up to 0x1FFFFFFF)")
+    })
+}
+
+fn parse_probability(s: &str) -> Result<f64, String> {
+    s.parse::<f64>()
+        .ok()
+        .filter(|p| (0.0..=1.0).contains(p))
+        .ok_or_else(|| format!("{s:?} is not a probability in [0, 1]"))
+}
+
+impl Args {
+    /// The emulator configuration these options ask for.
+    pub fn config(&self) -> anyhow::Result<EmulatorConfig> {
+        let max_id = if self.can_extended {
+            0x1FFF_FFFF
+        } else {
+            0x7FF
+        };
+        for id in [self.can_rx_id, self.can_tx_id] {
+            anyhow::ensure!(
+                id <= max_id,
+                "CAN identifier {id:#x} does not fit 11 bits; pass --can-extended for 29-bit ones"
+            );
+        }
+        Ok(EmulatorConfig {
+            sim: SimConfig {
+                flash: self
+                    .flash
+                    .clone()
+                    .map_or(FlashBacking::Memory, FlashBacking::File),
+                power_cut_after: self.power_cut_after,
+                ..SimConfig::default()
+            },
+            serial_link: self.serial.clone(),
+            can_link: self.can.clone(),
+            can_ids: CanIds {
+                host_to_device: self.can_rx_id,
+                device_to_host: self.can_tx_id,
+                extended: self.can_extended,
+            },
+            serial_faults: FaultConfig {
+                seed: self.fault_seed,
+                drop: self.drop_prob,
+                flip: self.flip_prob,
+                delay: self.delay_prob,
+                delay_by: Duration::from_millis(self.delay_ms),
+                direction: self.fault_dir,
+            },
+        })
+    }
+}
+
+/// The binary's `main`.
+pub fn main() -> ExitCode {
+    match run(Args::parse()) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("hil-sim: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+/// Starts the emulator, prints `ready`, waits for SIGINT or SIGTERM, shuts down.
+pub fn run(args: Args) -> anyhow::Result<()> {
+    let config = args.config()?;
+    // Blocked before any thread starts, so every thread inherits the mask and sigwait gets them.
+    let mut signals = SigSet::empty();
+    signals.add(Signal::SIGINT);
+    signals.add(Signal::SIGTERM);
+    signals
+        .thread_block()
+        .context("blocking SIGINT and SIGTERM")?;
+
+    let emulator = Emulator::start(config)?;
+    emulator
+        .announce(&mut std::io::stdout().lock())
+        .context("writing the ready block to stdout")?;
+    watch_power(&emulator);
+
+    let signal = signals.wait().context("waiting for SIGINT or SIGTERM")?;
+    eprintln!("hil-sim: {signal}, shutting down");
+    let flash = emulator.endpoints().flash.clone();
+    emulator
+        .shutdown()
+        .with_context(|| format!("flushing flash file {}", flash.display()))?;
+    Ok(())
+}
+
+/// Reports a power cut on stdout (an event line) and stderr.
+fn watch_power(emulator: &Emulator) {
+    let device = emulator.device().clone();
+    std::thread::spawn(move || loop {
+        std::thread::sleep(Duration::from_millis(10));
+        let programs = {
+            let dev = crate::device::lock(&device);
+            if !dev.power().is_cut() {
+                continue;
+            }
+            dev.firmware().storage().flash().programs()
+        };
+        eprintln!("hil-sim: power cut during flash write {programs}; the device is silent now");
+        let mut out = std::io::stdout().lock();
+        let _ = writeln!(out, "{POWER_CUT}");
+        let _ = out.flush();
+        return;
+    });
+}

@@ -1,0 +1,164 @@
+//! The whole emulator in one value: the device, its serial pty, its SLCAN pty and the link threads.
+//! The `hil-sim` binary is this plus argument parsing and signals; tests may run it in-process too.
+
+use std::io::{self, Write};
+use std::path::PathBuf;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+use std::thread::JoinHandle;
+
+use marionette_protocol::can::CanIds;
+
+use crate::can_adapter::SlcanAdapter;
+use crate::device::{lock, BootError, FlashBacking, SharedDevice, SimConfig, SimDevice};
+use crate::faults::FaultConfig;
+use crate::flash::FlashFileError;
+use crate::pty::{Pty, PtyError};
+use crate::ready::Endpoints;
+use crate::serial::SerialRunner;
+
+/// What to start.
+#[derive(Debug, Clone, Default)]
+pub struct EmulatorConfig {
+    /// The device. `FlashBacking::Memory` here means a temporary flash file, deleted at shutdown.
+    pub sim: SimConfig,
+    /// Make this path a symbolic link to the serial pty.
+    pub serial_link: Option<PathBuf>,
+    /// Make this path a symbolic link to the SLCAN pty.
+    pub can_link: Option<PathBuf>,
+    /// CAN identifiers of the controller.
+    pub can_ids: CanIds,
+    /// Faults on the serial link.
+    pub serial_faults: FaultConfig,
+}
+
+/// Why the emulator could not start.
+#[derive(Debug, thiserror::Error)]
+pub enum StartError {
+    /// The device did not boot.
+    #[error(transparent)]
+    Boot(#[from] BootError),
+    /// A pty could not be made.
+    #[error(transparent)]
+    Pty(#[from] PtyError),
+    /// The temporary flash file could not be made.
+    #[error("temporary flash file: {0}")]
+    TempFlash(io::Error),
+    /// A link thread could not be started.
+    #[error("starting the {0} link thread: {1}")]
+    Thread(&'static str, io::Error),
+}
+
+/// A running emulator. Dropping it stops the links and flushes the flash.
+pub struct Emulator {
+    device: SharedDevice,
+    stop: Arc<AtomicBool>,
+    threads: Vec<(&'static str, JoinHandle<io::Result<()>>)>,
+    endpoints: Endpoints,
+    _temp_flash: Option<tempfile::TempPath>,
+}
+
+impl Emulator {
+    /// Boots the device, opens both ptys (making the asked-for links) and starts serving them.
+    pub fn start(config: EmulatorConfig) -> Result<Self, StartError> {
+        let mut sim = config.sim.clone();
+        let (flash_path, temp_flash) = match &sim.flash {
+            FlashBacking::File(path) => (path.clone(), None),
+            FlashBacking::Memory => {
+                let temp = tempfile::Builder::new()
+                    .prefix("hil-sim-flash-")
+                    .suffix(".bin")
+                    .tempfile()
+                    .map_err(StartError::TempFlash)?
+                    .into_temp_path();
+                (temp.to_path_buf(), Some(temp))
+            }
+        };
+        sim.flash = FlashBacking::File(flash_path.clone());
+        let device = SimDevice::boot_shared(&sim)?;
+        let serial = Pty::open(config.serial_link.as_deref())?;
+        let can = Pty::open(config.can_link.as_deref())?;
+        let endpoints = Endpoints {
+            serial: serial.path().to_owned(),
+            can: can.path().to_owned(),
+            flash: flash_path,
+        };
+        let mut emulator = Self {
+            device,
+            stop: Arc::default(),
+            threads: Vec::new(),
+            endpoints,
+            _temp_flash: temp_flash,
+        };
+        let mut runner = SerialRunner::new(config.serial_faults);
+        emulator.spawn("serial", serial, move |dev, io, stop| {
+            runner.serve(dev, io, stop)
+        })?;
+        let mut adapter = SlcanAdapter::new(config.can_ids);
+        emulator.spawn("can", can, move |dev, io, stop| {
+            adapter.serve(dev, io, stop)
+        })?;
+        Ok(emulator)
+    }
+
+    fn spawn(
+        &mut self,
+        name: &'static str,
+        mut pty: Pty,
+        mut serve: impl FnMut(&SharedDevice, &mut Pty, &AtomicBool) -> io::Result<()> + Send + 'static,
+    ) -> Result<(), StartError> {
+        let (device, stop) = (self.device.clone(), self.stop.clone());
+        let handle = std::thread::Builder::new()
+            .name(format!("hil-sim-{name}"))
+            .spawn(move || {
+                let r = serve(&device, &mut pty, &stop);
+                if let Err(e) = &r {
+                    eprintln!("hil-sim: {name} link on {}: {e}", pty.path().display());
+                }
+                r
+            })
+            .map_err(|e| StartError::Thread(name, e))?;
+        self.threads.push((name, handle));
+        Ok(())
+    }
+
+    /// Where to reach it.
+    pub fn endpoints(&self) -> &Endpoints {
+        &self.endpoints
+    }
+
+    /// The device (lock it with [`crate::device::lock`]).
+    pub fn device(&self) -> &SharedDevice {
+        &self.device
+    }
+
+    /// True once the emulated flash has cut power.
+    pub fn power_is_cut(&self) -> bool {
+        lock(&self.device).power().is_cut()
+    }
+
+    /// Writes the `ready` block (see [`Endpoints::write_ready`]) and flushes.
+    pub fn announce(&self, out: &mut impl Write) -> io::Result<()> {
+        self.endpoints.write_ready(out)
+    }
+
+    /// Stops the links (removing the symbolic links) and flushes the flash file.
+    pub fn shutdown(mut self) -> Result<(), FlashFileError> {
+        self.stop_links();
+        lock(&self.device).flush()
+    }
+
+    fn stop_links(&mut self) {
+        self.stop.store(true, Ordering::SeqCst);
+        for (_, handle) in self.threads.drain(..) {
+            let _ = handle.join();
+        }
+    }
+}
+
+impl Drop for Emulator {
+    fn drop(&mut self) {
+        self.stop_links();
+        let _ = lock(&self.device).flush();
+    }
+}

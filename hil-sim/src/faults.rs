@@ -1,0 +1,139 @@
+//! Fault injection on a byte stream: dropped, flipped and delayed bytes, seeded and reproducible.
+
+use std::collections::VecDeque;
+use std::time::{Duration, Instant};
+
+/// Which way faults are injected on the serial link.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, clap::ValueEnum)]
+pub enum FaultDirection {
+    /// Both ways.
+    #[default]
+    Both,
+    /// Only on bytes from the host to the device.
+    ToDevice,
+    /// Only on bytes from the device to the host.
+    ToHost,
+}
+
+/// What to do to the bytes of one link. Probabilities are per byte, in [0, 1].
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct FaultConfig {
+    /// Seed of the fault generator: the same seed and traffic give the same faults.
+    pub seed: u64,
+    /// Probability that a byte is lost.
+    pub drop: f64,
+    /// Probability that one bit of a byte is inverted.
+    pub flip: f64,
+    /// Probability that a byte is held back by `delay` (the bytes behind it wait too: a line keeps order).
+    pub delay: f64,
+    /// How long a delayed byte is held.
+    pub delay_by: Duration,
+    /// Which way the faults apply.
+    pub direction: FaultDirection,
+}
+
+impl FaultConfig {
+    /// True when no byte is ever touched.
+    pub fn is_clean(&self) -> bool {
+        self.drop <= 0.0 && self.flip <= 0.0 && self.delay <= 0.0
+    }
+
+    /// The stream for bytes towards the device (each direction draws from its own generator).
+    pub fn to_device(&self) -> FaultyStream {
+        let on = self.direction != FaultDirection::ToHost;
+        FaultyStream::new(*self, on, self.seed)
+    }
+
+    /// The stream for bytes towards the host.
+    pub fn to_host(&self) -> FaultyStream {
+        let on = self.direction != FaultDirection::ToDevice;
+        FaultyStream::new(*self, on, self.seed ^ 0xD1B5_4A32_D192_ED03)
+    }
+}
+
+/// splitmix64: small, seedable, good enough to decide faults.
+#[derive(Debug, Clone)]
+struct SplitMix(u64);
+
+impl SplitMix {
+    fn next_u64(&mut self) -> u64 {
+        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
+        let mut z = self.0;
+        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        z ^ (z >> 31)
+    }
+
+    /// True with probability `p`.
+    fn chance(&mut self, p: f64) -> bool {
+        p > 0.0 && ((self.next_u64() >> 11) as f64 / (1u64 << 53) as f64) < p
+    }
+}
+
+/// Bytes in one direction, with faults applied as they enter and held until due.
+#[derive(Debug, Clone)]
+pub struct FaultyStream {
+    config: FaultConfig,
+    active: bool,
+    rng: SplitMix,
+    queue: VecDeque<(Instant, u8)>,
+}
+
+impl FaultyStream {
+    fn new(config: FaultConfig, active: bool, seed: u64) -> Self {
+        Self {
+            config,
+            active: active && !config.is_clean(),
+            rng: SplitMix(seed),
+            queue: VecDeque::new(),
+        }
+    }
+
+    /// A stream that passes every byte unchanged.
+    pub fn clean() -> Self {
+        Self::new(FaultConfig::default(), false, 0)
+    }
+
+    /// Takes bytes in at `now`.
+    pub fn push(&mut self, bytes: &[u8], now: Instant) {
+        for &b in bytes {
+            let mut due = self.queue.back().map_or(now, |&(t, _)| t.max(now));
+            if !self.active {
+                self.queue.push_back((due, b));
+                continue;
+            }
+            if self.rng.chance(self.config.drop) {
+                continue;
+            }
+            let mut b = b;
+            if self.rng.chance(self.config.flip) {
+                b ^= 1 << (self.rng.next_u64() % 8);
+            }
+            if self.rng.chance(self.config.delay) {
+                due = due.max(now + self.config.delay_by);
+            }
+            self.queue.push_back((due, b));
+        }
+    }
+
+    /// Moves the bytes due by `now` to `out`.
+    pub fn pop_due(&mut self, now: Instant, out: &mut Vec<u8>) {
+        while let Some(&(t, b)) = self.queue.front() {
+            if t > now {
+                break;
+            }
+            out.push(b);
+            self.queue.pop_front();
+        }
+    }
+
+    /// When the next held byte is due.
+    pub fn next_due(&self) -> Option<Instant> {
+        self.queue.front().map(|&(t, _)| t)
+    }
+
+    /// Forgets every held byte (power is gone).
+    pub fn clear(&mut self) {
+        self.queue.clear();
+    }
+}

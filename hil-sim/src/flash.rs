@@ -1,0 +1,230 @@
+//! The emulated NOR flash: RAM, mirrored write-through into a file so that tables survive a restart,
+//! with a power cut after N program operations.
+
+use std::fs::{File, OpenOptions};
+use std::io::{Read, Write};
+use std::os::unix::fs::FileExt;
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+
+use marionette_firmware::{Flash, FlashError};
+
+/// Sector size of the emulated flash (a typical NOR sector).
+pub const ERASE_SIZE: usize = 4096;
+
+/// Whether the emulated device still has power. Shared by the flash (which cuts it) and the links (which
+/// then fall silent, as a device without power does).
+#[derive(Debug, Clone, Default)]
+pub struct Power(Arc<AtomicBool>);
+
+impl Power {
+    /// True once power has been cut.
+    pub fn is_cut(&self) -> bool {
+        self.0.load(Ordering::SeqCst)
+    }
+
+    fn cut(&self) {
+        self.0.store(true, Ordering::SeqCst);
+    }
+}
+
+/// Why the flash file could not be opened or written.
+#[derive(Debug, thiserror::Error)]
+pub enum FlashFileError {
+    /// Opening, reading or creating the file failed.
+    #[error("flash file {path}: {source}")]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// What failed.
+        source: std::io::Error,
+    },
+    /// The file exists with another size than the emulated flash.
+    #[error("flash file {path} is {len} bytes, expected {expected} (a flash of another layout?)")]
+    Size {
+        /// The file.
+        path: PathBuf,
+        /// Its length.
+        len: u64,
+        /// The flash capacity.
+        expected: usize,
+    },
+}
+
+/// NOR flash: erase sets whole sectors to 0xFF, programming may only write erased bytes.
+///
+/// Every program operation counts as one *write*; with [`SimFlash::cut_power_after`]`(n)`, write `n + 1`
+/// is done halfway (its first half of the bytes lands) and power is gone: that and every later operation
+/// fails with [`FlashError::PowerCut`] and changes nothing, and [`SimFlash::power`] reports the cut.
+pub struct SimFlash {
+    // u32 words: the table slots start 4-byte aligned, so the scorer can read f32 arrays in place.
+    words: Vec<u32>,
+    file: Option<(File, PathBuf)>,
+    programs: usize,
+    cut_after: Option<usize>,
+    power: Power,
+    io_error: Option<String>,
+}
+
+impl SimFlash {
+    /// An erased flash of `capacity` bytes in RAM only.
+    pub fn in_memory(capacity: usize) -> Self {
+        Self {
+            words: vec![u32::MAX; capacity.div_ceil(4)],
+            file: None,
+            programs: 0,
+            cut_after: None,
+            power: Power::default(),
+            io_error: None,
+        }
+    }
+
+    /// A flash of `capacity` bytes backed by `path`: read when it exists, created erased otherwise.
+    pub fn open(path: &Path, capacity: usize) -> Result<Self, FlashFileError> {
+        let io = |source| FlashFileError::Io {
+            path: path.to_owned(),
+            source,
+        };
+        let mut file = OpenOptions::new()
+            .read(true)
+            .write(true)
+            .create(true)
+            .truncate(false)
+            .open(path)
+            .map_err(io)?;
+        let len = file.metadata().map_err(io)?.len();
+        let mut flash = Self::in_memory(capacity);
+        if len == 0 {
+            file.write_all(flash.read()).map_err(io)?;
+            file.sync_all().map_err(io)?;
+        } else if len != capacity as u64 {
+            return Err(FlashFileError::Size {
+                path: path.to_owned(),
+                len,
+                expected: capacity,
+            });
+        } else {
+            file.read_exact(bytemuck::cast_slice_mut(&mut flash.words))
+                .map_err(io)?;
+        }
+        flash.file = Some((file, path.to_owned()));
+        Ok(flash)
+    }
+
+    /// Lets `n` more program operations succeed, then cuts power during the next one.
+    pub fn cut_power_after(&mut self, n: usize) {
+        self.cut_after = Some(self.programs + n);
+    }
+
+    /// Power is back (a reboot): operations succeed again, with a fresh [`Power`] flag.
+    pub fn restore_power(&mut self) {
+        self.cut_after = None;
+        self.power = Power::default();
+    }
+
+    /// Program operations attempted so far.
+    pub fn programs(&self) -> usize {
+        self.programs
+    }
+
+    /// The power flag this flash cuts.
+    pub fn power(&self) -> Power {
+        self.power.clone()
+    }
+
+    /// The file backing the flash, if any.
+    pub fn path(&self) -> Option<&Path> {
+        self.file.as_ref().map(|(_, p)| p.as_path())
+    }
+
+    /// The last failure to mirror a write into the file, naming the file.
+    pub fn io_error(&self) -> Option<&str> {
+        self.io_error.as_deref()
+    }
+
+    /// Flushes the file to disk (writes are mirrored as they happen; this makes them durable).
+    pub fn flush(&mut self) -> Result<(), FlashFileError> {
+        match &self.file {
+            Some((file, path)) => file.sync_all().map_err(|source| FlashFileError::Io {
+                path: path.clone(),
+                source,
+            }),
+            None => Ok(()),
+        }
+    }
+
+    fn bytes_mut(&mut self) -> &mut [u8] {
+        bytemuck::cast_slice_mut(&mut self.words)
+    }
+
+    fn range(&self, offset: usize, len: usize) -> Result<std::ops::Range<usize>, FlashError> {
+        match offset.checked_add(len) {
+            Some(end) if end <= self.capacity() => Ok(offset..end),
+            _ => Err(FlashError::OutOfBounds { offset, len }),
+        }
+    }
+
+    /// Mirrors `range` into the file; a failure is kept and reported as a device error.
+    fn mirror(&mut self, range: std::ops::Range<usize>) -> Result<(), FlashError> {
+        let Some((file, path)) = &self.file else {
+            return Ok(());
+        };
+        let bytes: &[u8] = bytemuck::cast_slice(&self.words);
+        match file.write_all_at(&bytes[range.clone()], range.start as u64) {
+            Ok(()) => Ok(()),
+            Err(e) => {
+                self.io_error = Some(format!("flash file {}: {e}", path.display()));
+                Err(FlashError::Device)
+            }
+        }
+    }
+}
+
+impl Flash for SimFlash {
+    fn capacity(&self) -> usize {
+        self.words.len() * 4
+    }
+
+    fn erase_size(&self) -> usize {
+        ERASE_SIZE
+    }
+
+    fn read(&self) -> &[u8] {
+        bytemuck::cast_slice(&self.words)
+    }
+
+    fn erase(&mut self, offset: usize, len: usize) -> Result<(), FlashError> {
+        if self.power.is_cut() {
+            return Err(FlashError::PowerCut);
+        }
+        let r = self.range(offset, len)?;
+        if !offset.is_multiple_of(ERASE_SIZE) || !len.is_multiple_of(ERASE_SIZE) {
+            return Err(FlashError::Unaligned { offset });
+        }
+        self.bytes_mut()[r.clone()].fill(0xFF);
+        self.mirror(r)
+    }
+
+    fn program(&mut self, offset: usize, data: &[u8]) -> Result<(), FlashError> {
+        if self.power.is_cut() {
+            return Err(FlashError::PowerCut);
+        }
+        let r = self.range(offset, data.len())?;
+        if let Some(i) = self.read()[r.clone()].iter().position(|&b| b != 0xFF) {
+            return Err(FlashError::NotErased { offset: offset + i });
+        }
+        self.programs += 1;
+        if self.cut_after.is_some_and(|n| self.programs > n) {
+            // A torn write: the first half of the bytes made it before the supply collapsed.
+            let half = data.len() / 2;
+            self.bytes_mut()[r.start..r.start + half].copy_from_slice(&data[..half]);
+            let _ = self.mirror(r.start..r.start + half);
+            let _ = self.flush();
+            self.power.cut();
+            return Err(FlashError::PowerCut);
+        }
+        self.bytes_mut()[r.clone()].copy_from_slice(data);
+        self.mirror(r)
+    }
+}
