@@ -10,6 +10,12 @@
 //! Why a threshold and not only `c_t == 0`: after `alpha /= c_t`, a state whose product underflowed f32
 //! (below 1.4e-45) is lost although its share `product / c_t` may be 1e-12; with `c_t >= 1e-10` the lost
 //! shares are below 1e-35, past what an f32 alpha can hold anyway.
+//!
+//! That is enough when every transition has probability at least `MIN_DENSE_TRANSITION` (1e-30): a state
+//! whose share f32 lost is still reached from the leading states, so nothing that matters is lost. Models
+//! with sparser transitions (left-to-right chains with exact zeros) run entirely in the log domain, keeping
+//! `ln alpha` (a test found a 600-nat error on such a model when its lost shares were needed later); they
+//! cost about twice as much per frame.
 
 use marionette_protocol::table::{ModelView, MAX_STATES};
 use marionette_protocol::MAX_DIM;
@@ -22,14 +28,17 @@ pub const MIN_SCALE: f32 = 1e-10;
 const MIN_MIXED_LOG: f32 = -69.0; // ln 1e-30
 /// `libm::expf(x)` is 0 for every `x` below this (it underflows past the smallest subnormal).
 const EXP_ZERO_BELOW: f32 = -104.0;
+/// Models with a transition below this run in the log domain (see the module docs).
+pub const MIN_DENSE_TRANSITION: f32 = 1e-30;
 /// Largest quadratic form used; keeps log-densities finite for huge (finite) features.
 const MAX_QUADRATIC: f32 = 1e30;
 
-/// The forward state of one model: RAM per model is `4 * (MAX_STATES + 1)` bytes.
+/// The forward state of one model: RAM per model is `4 * (MAX_STATES + 2)` bytes.
 #[derive(Debug, Clone, Copy)]
 pub struct Forward {
     alpha: [f32; MAX_STATES],
     log_likelihood: f32,
+    log_domain: bool,
 }
 
 impl Forward {
@@ -38,12 +47,24 @@ impl Forward {
         Self {
             alpha: [0.0; MAX_STATES],
             log_likelihood: 0.0,
+            log_domain: false,
         }
     }
 
-    /// The normalised forward variables (sum 1 after a scaled step).
+    /// The normalised forward variables: `alpha` (summing to 1), or `ln alpha` for a model that runs in the
+    /// log domain ([`Forward::is_log_domain`]).
     pub fn alpha(&self) -> &[f32; MAX_STATES] {
         &self.alpha
+    }
+
+    /// Sets the domain before the first frame (the scorer decides it once per demonstration).
+    pub(crate) fn set_log_domain(&mut self, log_domain: bool) {
+        self.log_domain = log_domain;
+    }
+
+    /// True when the model runs in the log domain (it has transitions below `MIN_DENSE_TRANSITION`).
+    pub fn is_log_domain(&self) -> bool {
+        self.log_domain
     }
 
     /// log P(frames so far | model).
@@ -224,7 +245,47 @@ fn log_sum_exp(v: &[f32]) -> f32 {
     if m == f32::NEG_INFINITY {
         return m;
     }
-    m + ln(v.iter().map(|&x| exp(x - m)).sum())
+    let mut s = 0.0;
+    for &x in v {
+        let z = x - m;
+        if z > EXP_ZERO_BELOW {
+            s += exp(z);
+        }
+    }
+    m + ln(s)
+}
+
+/// A frame of a model that runs in the log domain: `f.alpha` holds `ln alpha`, normalised so that its
+/// log-sum-exp is 0.
+#[inline(never)]
+pub(crate) fn log_step(a: &Arrays<'_>, f: &mut Forward, x: &[f32], first: bool) {
+    let n = a.n;
+    let mut logb = [0f32; MAX_STATES];
+    log_densities::<true>(a, x, &mut logb);
+    let mut la = [f32::NEG_INFINITY; MAX_STATES];
+    let mut terms = [f32::NEG_INFINITY; MAX_STATES];
+    for j in 0..n {
+        let prior = if first {
+            a.log_init[j]
+        } else {
+            for (i, t) in terms.iter_mut().enumerate().take(n) {
+                *t = f.alpha[i] + a.log_trans[i * n + j];
+            }
+            log_sum_exp(&terms[..n])
+        };
+        la[j] = prior + logb[j];
+    }
+    let total = log_sum_exp(&la[..n]);
+    if !total.is_finite() {
+        // No path at all (every prior impossible): a finite, very poor score, and a fresh start.
+        f.log_likelihood += -MAX_QUADRATIC;
+        f.alpha[..n].iter_mut().for_each(|l| *l = 0.0);
+        return;
+    }
+    for (l, v) in f.alpha.iter_mut().zip(&la).take(n) {
+        *l = v - total;
+    }
+    f.log_likelihood += total;
 }
 
 /// The frame in the log domain, for when the scaled step underflows.
@@ -265,7 +326,7 @@ fn log_domain_step(a: &Arrays<'_>, f: &mut Forward, logb: &[f32; MAX_STATES], fi
 /// One frame of the scaled forward recursion for one model; `first` for the demo's first frame.
 pub fn forward_step(m: &ModelView<'_>, f: &mut Forward, x: &[f32], first: bool) {
     match Arrays::of(m) {
-        Some(a) if x.len() >= a.d => step(&a, f, x, first, &mut Scratch::new()),
+        Some(a) if x.len() >= a.d => step_any(&a, f, x, first, &mut Scratch::new()),
         Some(_) => {}
         None => step_unaligned(m, f, x, first),
     }
@@ -311,7 +372,7 @@ fn step_unaligned(m: &ModelView<'_>, f: &mut Forward, x: &[f32], first: bool) {
         && a.log_norm.len() == n;
     if complete && a.chol.len() == n * d * (d + 1) / 2 && a.log_trans.len() == n * n && x.len() >= d
     {
-        step(&a, f, x, first, &mut Scratch::new());
+        step_any(&a, f, x, first, &mut Scratch::new());
     }
 }
 
@@ -327,6 +388,31 @@ fn max_of(v: &[f32]) -> f32 {
     m
 }
 
+/// True when a model's transitions are too sparse for the scaled step (see the module docs).
+pub(crate) fn needs_log_domain(a: &Arrays<'_>) -> bool {
+    a.trans.iter().any(|&t| t < MIN_DENSE_TRANSITION)
+}
+
+/// A frame in whichever domain the model runs in (decided at its first frame).
+#[inline(always)]
+pub(crate) fn step_any(
+    a: &Arrays<'_>,
+    f: &mut Forward,
+    x: &[f32],
+    first: bool,
+    scratch: &mut Scratch,
+) {
+    if first {
+        f.log_domain = needs_log_domain(a);
+    }
+    if f.log_domain {
+        log_step(a, f, x, first);
+    } else {
+        step(a, f, x, first, scratch);
+    }
+}
+
+/// The scaled step (dense models).
 #[inline(always)]
 pub(crate) fn step(a: &Arrays<'_>, f: &mut Forward, x: &[f32], first: bool, scratch: &mut Scratch) {
     let n = a.n;

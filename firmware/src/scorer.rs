@@ -5,7 +5,7 @@ use marionette_protocol::table::{ModelTable, MAX_MODELS};
 use marionette_protocol::{Ranking, Score, MAX_NAME};
 
 pub use crate::forward::{forward_step, score_sequence, Forward, MIN_SCALE};
-use crate::forward::{step, Arrays, Scratch};
+use crate::forward::{log_step, step, Arrays, Scratch, MIN_DENSE_TRANSITION};
 
 /// The forward states of every model of a table, for one demonstration at a time.
 pub struct Scorer {
@@ -21,6 +21,7 @@ struct Place {
     word: u32,
     n: u8,
     d: u8,
+    log_domain: bool,
 }
 
 impl Place {
@@ -28,6 +29,7 @@ impl Place {
         word: u32::MAX,
         n: 0,
         d: 0,
+        log_domain: false,
     };
 }
 
@@ -53,15 +55,18 @@ impl Scorer {
         self.count = table.len().min(MAX_MODELS);
         self.frames = 0;
         self.models = [Forward::new(); MAX_MODELS];
-        for (i, p) in self.places.iter_mut().enumerate().take(self.count) {
+        let places = self.places.iter_mut().zip(self.models.iter_mut());
+        for (i, (p, f)) in places.enumerate().take(self.count) {
             *p = match (table.model(i), table.arrays_word(i)) {
                 (Some(m), Some(word)) => Place {
                     word: word as u32,
                     n: m.n_states as u8,
                     d: m.dim as u8,
+                    log_domain: m.trans.iter().any(|t| t < MIN_DENSE_TRANSITION),
                 },
                 _ => Place::NONE,
             };
+            f.set_log_domain(p.log_domain);
         }
     }
 
@@ -80,6 +85,7 @@ impl Scorer {
             let fast =
                 words.and_then(|w| Arrays::at(w, p.word as usize, p.n as usize, p.d as usize));
             match fast {
+                Some(a) if x.len() >= a.d && p.log_domain => log_step(&a, f, x, first),
                 Some(a) if x.len() >= a.d => step(&a, f, x, first, &mut scratch),
                 Some(_) => {}
                 None => {

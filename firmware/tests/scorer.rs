@@ -114,9 +114,9 @@ fn ties_rank_by_model_id() {
 
 #[test]
 fn ram_per_scorer_is_the_forward_state_only() {
-    // 64 models × ((16 alphas + 1 log-likelihood) × 4 bytes + an 8-byte place in the table), two counters.
+    // 64 models × ((16 alphas + 1 log-likelihood + mode) × 4 bytes + an 8-byte place in the table), counters.
     let size = std::mem::size_of::<Scorer>();
-    assert!(size <= 64 * (17 * 4 + 8) + 16, "{size}");
+    assert!(size <= 64 * (18 * 4 + 8) + 16, "{size}");
 }
 
 #[test]
@@ -147,5 +147,60 @@ fn unaligned_tables_score_the_same_as_aligned_ones() {
             a.to_bits(),
             score_sequence(&unaligned.model(0).unwrap(), &x).to_bits()
         );
+    }
+}
+
+#[test]
+fn true_zero_probabilities_score_like_the_reference() {
+    let mut rng = Rng(23);
+    for case in 0..36 {
+        let mut hmm = Hmm::random(&mut rng, 2 + case % 15, 1 + case % 4, true);
+        // The left-to-right floors become real zeros: ln 0 = -inf, written as LOG_ZERO.
+        hmm.trans
+            .iter_mut()
+            .chain(hmm.init.iter_mut())
+            .filter(|p| **p < 1e-20)
+            .for_each(|p| *p = 0.0);
+        let bytes = table_of(std::slice::from_ref(&hmm));
+        let table = ModelTable::parse(&bytes).unwrap();
+        assert!(hmm.n == 1 || table.model(0).unwrap().trans.iter().any(|t| t == 0.0));
+        let other = Hmm::random(&mut rng, hmm.n, hmm.d, false);
+        for source in [&hmm, &other] {
+            let x = source.sample(&mut rng, 30 + 5 * case);
+            let (got, want) = (
+                score_sequence(&table.model(0).unwrap(), &x),
+                hmm.reference_log_likelihood(&x),
+            );
+            assert!(agree(got, want), "case {case}: {got} vs {want}");
+        }
+    }
+}
+
+#[test]
+fn the_scorer_runs_sparse_models_in_the_log_domain() {
+    let mut rng = Rng(29);
+    let mut hmms: Vec<Hmm> = (0..6)
+        .map(|i| Hmm::random(&mut rng, 8, 2, i % 2 == 0))
+        .collect();
+    for h in hmms.iter_mut().step_by(2) {
+        h.trans
+            .iter_mut()
+            .filter(|p| **p < 1e-20)
+            .for_each(|p| *p = 0.0);
+    }
+    let bytes = table_of(&hmms);
+    let table = ModelTable::parse(&bytes).unwrap();
+    for source in &hmms {
+        let x = source.sample(&mut rng, 120);
+        let mut scorer = Scorer::new();
+        scorer.begin(&table);
+        x.chunks_exact(2).for_each(|f| scorer.push(&table, f));
+        for (i, h) in hmms.iter().enumerate() {
+            let (got, want) = (
+                scorer.log_likelihood(i).unwrap(),
+                h.reference_log_likelihood(&x),
+            );
+            assert!(agree(got, want), "model {i}: {got} vs {want}");
+        }
     }
 }

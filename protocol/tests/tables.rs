@@ -236,3 +236,20 @@ mod fuzz {
         }
     }
 }
+
+#[test]
+fn zero_probabilities_are_written_as_log_zero() {
+    let mut o = owned(0.0);
+    // A left-to-right first row: no way back from state 0 to state 2.
+    o.log_trans[2] = f32::NEG_INFINITY;
+    o.log_trans[1] = (0.2f32).ln();
+    o.log_init[2] = f32::NEG_INFINITY;
+    o.log_init[1] = (0.5f32).ln();
+    let bytes = model_table(&[spec(&o, 1, "lr")]).unwrap();
+    let t = ModelTable::parse(&bytes).unwrap();
+    let m = t.model(0).unwrap();
+    assert_eq!(
+        (m.log_trans.get(2), m.trans.get(2), m.log_init.get(2)),
+        (LOG_ZERO, 0.0, LOG_ZERO)
+    );
+}

@@ -154,6 +154,9 @@ impl Hmm {
         };
         let lse = |v: &[f64]| {
             let m = v.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+            if m == f64::NEG_INFINITY {
+                return m; // every term is a zero probability
+            }
             m + v.iter().map(|x| (x - m).exp()).sum::<f64>().ln()
         };
         let mut la: Vec<f64> = (0..n)

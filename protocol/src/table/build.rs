@@ -6,6 +6,18 @@ use super::{MODEL_MAGIC, MODEL_TABLE_VERSION, MOTOR_MAGIC, MOTOR_TABLE_VERSION};
 use crate::message::ModelKind;
 use crate::{CHANNELS, MAX_DIM, MAX_NAME};
 
+/// What a table holds for the log of a zero probability: finite, so that the device's log-domain steps
+/// stay finite, and far enough down that `expf` of it is exactly 0. The writers put it for `-inf`.
+pub const LOG_ZERO: f32 = -1.0e4;
+
+fn log_prob(l: f32) -> f32 {
+    if l == f32::NEG_INFINITY {
+        LOG_ZERO
+    } else {
+        l
+    }
+}
+
 /// One model to write, in f32 as the device will read it.
 #[derive(Debug, Clone, Copy)]
 pub struct ModelSpec<'a> {
@@ -17,9 +29,9 @@ pub struct ModelSpec<'a> {
     pub concept_id: u16,
     /// Concept name, at most 16 bytes of UTF-8.
     pub name: &'a str,
-    /// `ln pi`, `n` values.
+    /// `ln pi`, `n` values (`-inf` is written as [`LOG_ZERO`]).
     pub log_init: &'a [f32],
-    /// `ln a`, row-major `n × n`.
+    /// `ln a`, row-major `n × n` (`-inf` is written as [`LOG_ZERO`]).
     pub log_trans: &'a [f32],
     /// Means, row-major `n × d`.
     pub means: &'a [f32],
@@ -129,9 +141,9 @@ pub fn write_model_table(models: &[ModelSpec<'_>], out: &mut [u8]) -> Result<usi
         w.put(&m.concept_id.to_le_bytes())?;
         w.put(&[d as u8, m.name.len() as u8])?;
         w.put(&name)?;
-        w.f32s(m.log_init.iter().copied())?;
-        w.f32s(m.log_trans.iter().copied())?;
-        w.f32s(m.log_trans.iter().map(|&l| libm::expf(l)))?;
+        w.f32s(m.log_init.iter().map(|&l| log_prob(l)))?;
+        w.f32s(m.log_trans.iter().map(|&l| log_prob(l)))?;
+        w.f32s(m.log_trans.iter().map(|&l| libm::expf(log_prob(l))))?;
         w.f32s(m.means.iter().copied())?;
         w.f32s(m.chol.iter().copied())?;
         w.f32s(m.log_norm.iter().copied())?;

@@ -11,7 +11,7 @@ mod motor;
 
 pub use build::{
     model_record_len, motor_record_len, write_model_table, write_motor_table, ModelSpec,
-    ProgramSpec,
+    ProgramSpec, LOG_ZERO,
 };
 #[cfg(feature = "std")]
 pub use build::{model_table, motor_table, precision_factor, table_chunks};
