@@ -80,6 +80,13 @@ impl SimFlash {
         }
     }
 
+    /// A flash in RAM holding a copy of `image` (a snapshot of another flash, to replay from it).
+    pub fn from_image(image: &[u8]) -> Self {
+        let mut flash = Self::in_memory(image.len());
+        flash.bytes_mut()[..image.len()].copy_from_slice(image);
+        flash
+    }
+
     /// A flash of `capacity` bytes backed by `path`: read when it exists, created erased otherwise.
     pub fn open(path: &Path, capacity: usize) -> Result<Self, FlashFileError> {
         let io = |source| FlashFileError::Io {

@@ -15,6 +15,7 @@ pub mod pty;
 pub mod pwm;
 pub mod ready;
 pub mod serial;
+pub mod testing;
 
 pub use clock::SimClock;
 pub use device::{lock, BootError, Firmware, FlashBacking, SharedDevice, SimConfig, SimDevice};
