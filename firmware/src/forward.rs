@@ -15,7 +15,8 @@
 //! whose share f32 lost is still reached from the leading states, so nothing that matters is lost. Models
 //! with sparser transitions (left-to-right chains with exact zeros) run entirely in the log domain, keeping
 //! `ln alpha` (a test found a 600-nat error on such a model when its lost shares were needed later); they
-//! cost about twice as much per frame.
+//! cost about three times as much per frame (QEMU: 54k instead of 18.6k instructions for 12 models of 10
+//! states made left-to-right).
 
 use marionette_protocol::table::{ModelView, MAX_STATES};
 use marionette_protocol::MAX_DIM;
@@ -28,6 +29,8 @@ pub const MIN_SCALE: f32 = 1e-10;
 const MIN_MIXED_LOG: f32 = -69.0; // ln 1e-30
 /// `libm::expf(x)` is 0 for every `x` below this (it underflows past the smallest subnormal).
 const EXP_ZERO_BELOW: f32 = -104.0;
+/// A log transition at or below this is a zero (tables write zeros as `LOG_ZERO` = -1e4).
+const ZERO_TRANSITION_LOG: f32 = -5.0e3;
 /// Models with a transition below this run in the log domain (see the module docs).
 pub const MIN_DENSE_TRANSITION: f32 = 1e-30;
 /// Largest quadratic form used; keeps log-densities finite for huge (finite) features.
@@ -239,20 +242,33 @@ fn predict(n: usize, alpha: &[f32; MAX_STATES], trans: &[f32], next: &mut [f32; 
     by_states!(1 2 3 4 5 6 7 8 9 10 11 12 13 14 15 16);
 }
 
-/// ln(sum exp(v)) of finite-or-minus-infinity values; `-inf` when all are.
+/// ln(sum exp(v)) of finite-or-minus-infinity values; `-inf` when all are. The largest term contributes
+/// exactly 1 and terms more than 104 below it exactly 0 (as `expf` would), so a column with one live term
+/// costs no `exp` and no `ln`.
 fn log_sum_exp(v: &[f32]) -> f32 {
-    let m = max_of(v);
+    let mut m = f32::NEG_INFINITY;
+    let mut at = 0;
+    for (k, &x) in v.iter().enumerate() {
+        if x > m {
+            m = x;
+            at = k;
+        }
+    }
     if m == f32::NEG_INFINITY {
         return m;
     }
-    let mut s = 0.0;
-    for &x in v {
+    let mut s = 1.0;
+    for (k, &x) in v.iter().enumerate() {
         let z = x - m;
-        if z > EXP_ZERO_BELOW {
+        if k != at && z > EXP_ZERO_BELOW {
             s += exp(z);
         }
     }
-    m + ln(s)
+    if s == 1.0 {
+        m
+    } else {
+        m + ln(s)
+    }
 }
 
 /// A frame of a model that runs in the log domain: `f.alpha` holds `ln alpha`, normalised so that its
@@ -268,10 +284,20 @@ pub(crate) fn log_step(a: &Arrays<'_>, f: &mut Forward, x: &[f32], first: bool) 
         let prior = if first {
             a.log_init[j]
         } else {
-            for (i, t) in terms.iter_mut().enumerate().take(n) {
-                *t = f.alpha[i] + a.log_trans[i * n + j];
+            // Only the transitions that exist: a left-to-right column has two.
+            let mut live = 0;
+            for (&al, &lt) in f
+                .alpha
+                .iter()
+                .zip(a.log_trans[j..].iter().step_by(n))
+                .take(n)
+            {
+                if lt > ZERO_TRANSITION_LOG {
+                    terms[live] = al + lt;
+                    live += 1;
+                }
             }
-            log_sum_exp(&terms[..n])
+            log_sum_exp(&terms[..live])
         };
         la[j] = prior + logb[j];
     }
