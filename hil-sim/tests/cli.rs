@@ -1,0 +1,134 @@
+//! The `hil-sim` binary's command line: help, refusals that name the culprit, the ready block, links,
+//! and a clean exit on SIGINT and SIGTERM.
+
+use std::path::Path;
+use std::process::Command;
+use std::time::Duration;
+
+use marionette_hil_sim::{HilSimProcess, READY_TIMEOUT};
+use nix::sys::signal::Signal;
+
+const BIN: &str = env!("CARGO_BIN_EXE_hil-sim");
+
+fn spawn(args: &[&str]) -> HilSimProcess {
+    HilSimProcess::spawn(Path::new(BIN), args, READY_TIMEOUT).expect("hil-sim gets ready")
+}
+
+fn run(args: &[&str]) -> (i32, String) {
+    let out = Command::new(BIN).args(args).output().unwrap();
+    let text =
+        String::from_utf8_lossy(&out.stdout).into_owned() + &String::from_utf8_lossy(&out.stderr);
+    (out.status.code().unwrap_or(-1), text)
+}
+
+#[test]
+fn help_documents_the_ports_the_ready_block_and_every_fault() {
+    let (code, text) = run(&["--help"]);
+    assert_eq!(code, 0, "{text}");
+    for word in [
+        "--serial",
+        "--can",
+        "--flash",
+        "--drop-prob",
+        "--flip-prob",
+        "--delay-prob",
+        "--delay-ms",
+        "--fault-seed",
+        "--power-cut-after",
+        "ready",
+        "SIGTERM",
+    ] {
+        assert!(
+            text.contains(word),
+            "--help does not mention {word}:\n{text}"
+        );
+    }
+}
+
+#[test]
+fn bad_options_exit_2_and_say_what_is_wrong() {
+    let (code, text) = run(&["--drop-prob", "1.5"]);
+    assert_eq!(code, 2, "{text}");
+    assert!(
+        text.contains("1.5") && text.contains("probability"),
+        "{text}"
+    );
+    let (code, text) = run(&["--can-rx-id", "zz"]);
+    assert_eq!(code, 2, "{text}");
+}
+
+#[test]
+fn sigterm_and_sigint_exit_0_and_remove_the_links() {
+    let dir = tempfile::tempdir().unwrap();
+    for signal in [Signal::SIGTERM, Signal::SIGINT] {
+        let serial = dir.path().join("serial");
+        let can = dir.path().join("can");
+        let mut sim = spawn(&[
+            "--serial",
+            serial.to_str().unwrap(),
+            "--can",
+            can.to_str().unwrap(),
+        ]);
+        let e = sim.endpoints().clone();
+        assert_eq!(
+            (e.serial.as_path(), e.can.as_path()),
+            (serial.as_path(), can.as_path())
+        );
+        for link in [&serial, &can] {
+            let target = std::fs::read_link(link).unwrap();
+            assert!(target.starts_with("/dev/pts/"), "{target:?}");
+        }
+        assert!(e.flash.exists(), "a temporary flash file while running");
+        let status = sim.stop_with(signal, Duration::from_secs(10)).unwrap();
+        assert_eq!(status.code(), Some(0), "{signal}");
+        assert!(!serial.exists() && !can.exists(), "links removed at exit");
+        assert!(
+            !e.flash.exists(),
+            "the temporary flash file is deleted at exit"
+        );
+    }
+}
+
+#[test]
+fn a_stale_link_is_replaced_and_a_regular_file_is_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let serial = dir.path().join("serial");
+    std::os::unix::fs::symlink("/nonexistent/pty", &serial).unwrap();
+    let sim = spawn(&["--serial", serial.to_str().unwrap()]);
+    assert!(std::fs::read_link(&serial)
+        .unwrap()
+        .starts_with("/dev/pts/"));
+    assert_eq!(sim.terminate().unwrap().code(), Some(0));
+
+    let file = dir.path().join("not-a-link");
+    std::fs::write(&file, b"keep me").unwrap();
+    let (code, text) = run(&["--serial", file.to_str().unwrap()]);
+    assert_eq!(code, 1, "{text}");
+    assert!(text.contains(file.to_str().unwrap()), "{text}");
+    assert_eq!(std::fs::read(&file).unwrap(), b"keep me");
+}
+
+#[test]
+fn a_flash_file_of_another_size_is_refused_by_name() {
+    let dir = tempfile::tempdir().unwrap();
+    let flash = dir.path().join("flash.bin");
+    std::fs::write(&flash, [0xFFu8; 1000]).unwrap();
+    let (code, text) = run(&["--flash", flash.to_str().unwrap()]);
+    assert_eq!(code, 1, "{text}");
+    assert!(
+        text.contains("flash.bin") && text.contains("1000"),
+        "{text}"
+    );
+}
+
+#[test]
+fn a_missing_flash_file_is_created_erased_and_kept() {
+    let dir = tempfile::tempdir().unwrap();
+    let flash = dir.path().join("new.bin");
+    let sim = spawn(&["--flash", flash.to_str().unwrap()]);
+    assert_eq!(sim.endpoints().flash, flash);
+    assert_eq!(sim.terminate().unwrap().code(), Some(0));
+    let bytes = std::fs::read(&flash).unwrap();
+    assert_eq!(bytes.len(), 640 * 1024);
+    assert!(bytes.iter().all(|&b| b == 0xFF));
+}
