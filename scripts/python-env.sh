@@ -7,9 +7,15 @@ cd "$(dirname "$0")/.."
 
 venv=.venv-tests
 if [ ! -x "$venv/bin/python" ]; then
-    python3 -m venv "$venv"
+    rm -rf "$venv"
+    if ! python3 -m venv "$venv" >&2; then
+        # Debian's python3 keeps venv (ensurepip) in a package of its own.
+        rm -rf "$venv"
+        apt-get update >&2 && apt-get install -y python3-venv >&2
+        python3 -m venv "$venv" >&2
+    fi
 fi
 "$venv/bin/python" -m pip install --quiet --disable-pip-version-check \
-    pyserial cobs python-can can-isotp
+    pyserial cobs python-can can-isotp >&2
 "$venv/bin/python" -c 'import serial, cobs, can, isotp' # fail here, not in the tests, if one is missing
 echo "$PWD/$venv/bin/python"

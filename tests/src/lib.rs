@@ -1,1 +1,151 @@
-//! Helpers for the end-to-end tests under `tests/tests/` (host against hil-sim over pseudo-terminals).
+//! Helpers for the end-to-end tests under `tests/tests/`: the `hil-sim` binary started as a process (and
+//! killed when the handle drops, also on a failing test), its serial pty opened with `serialport`, and the
+//! independent Python clients under `tests/python/`.
+
+use std::ffi::OsString;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+use std::time::Duration;
+
+pub use marionette_hil_sim::{HilSimProcess, READY_TIMEOUT};
+use serialport::{SerialPort, TTYPort};
+
+/// The repository root.
+pub fn repo_root() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .parent()
+        .expect("tests/ has a parent")
+        .to_owned()
+}
+
+/// The `hil-sim` binary: `$MARIONETTE_HIL_SIM`, else the one cargo built beside this test binary (cargo
+/// builds it whenever marionette-hil-sim is among the tested packages, as in `cargo test --workspace`).
+///
+/// # Panics
+/// When there is none, saying how to get one.
+pub fn hil_sim_binary() -> PathBuf {
+    if let Some(path) = std::env::var_os("MARIONETTE_HIL_SIM") {
+        return PathBuf::from(path);
+    }
+    let exe = std::env::current_exe().expect("the test binary's path");
+    // target/<profile>/deps/<test> -> target/<profile>/hil-sim
+    let bin = exe
+        .parent()
+        .and_then(Path::parent)
+        .map(|dir| dir.join("hil-sim"))
+        .filter(|p| p.is_file());
+    bin.unwrap_or_else(|| {
+        panic!(
+            "no hil-sim binary beside {}: run `cargo test -p marionette-hil-sim -p marionette-tests` \
+             (or --workspace), or `cargo build -p marionette-hil-sim` first, or set MARIONETTE_HIL_SIM",
+            exe.display()
+        )
+    })
+}
+
+/// Starts `hil-sim` with `args` and waits for its `ready` block.
+///
+/// # Panics
+/// When it does not get ready; the message says why.
+pub fn start_hil_sim<S: AsRef<std::ffi::OsStr>>(args: &[S]) -> HilSimProcess {
+    let bin = hil_sim_binary();
+    HilSimProcess::spawn(&bin, args, READY_TIMEOUT)
+        .unwrap_or_else(|e| panic!("starting {}: {e}", bin.display()))
+}
+
+/// Opens a serial port by path, raw, with a short read timeout (a `TimedOut` read means no bytes yet).
+///
+/// # Panics
+/// When the port cannot be opened, naming it.
+pub fn open_serial(path: &Path) -> TTYPort {
+    let port = serialport::new(path.to_string_lossy(), 115_200)
+        .timeout(Duration::from_millis(50))
+        .open_native()
+        .unwrap_or_else(|e| panic!("opening serial port {}: {e}", path.display()));
+    port.clear(serialport::ClearBuffer::All)
+        .unwrap_or_else(|e| panic!("clearing serial port {}: {e}", path.display()));
+    port
+}
+
+/// The Python interpreter for the independent clients: `$MARIONETTE_PYTHON`, else `python3`.
+pub fn python() -> OsString {
+    std::env::var_os("MARIONETTE_PYTHON").unwrap_or_else(|| "python3".into())
+}
+
+/// Python modules the clients import, with the PyPI packages that provide them.
+pub const PYTHON_MODULES: [(&str, &str); 4] = [
+    ("serial", "pyserial"),
+    ("cobs", "cobs"),
+    ("can", "python-can"),
+    ("isotp", "can-isotp"),
+];
+
+/// Checks that the interpreter has every module the clients need.
+///
+/// # Panics
+/// When one is missing: the tests must fail, not skip, and say how to install them.
+pub fn require_python_modules() {
+    let py = python();
+    for (module, package) in PYTHON_MODULES {
+        let out = Command::new(&py)
+            .args(["-c", &format!("import {module}")])
+            .output();
+        let ok = out.as_ref().is_ok_and(|o| o.status.success());
+        assert!(
+            ok,
+            "Python module `{module}` (PyPI package {package}) is missing for interpreter {py:?}: \
+             run scripts/python-env.sh and set MARIONETTE_PYTHON=$PWD/.venv-tests/bin/python ({})",
+            match &out {
+                Ok(o) => String::from_utf8_lossy(&o.stderr).trim().to_owned(),
+                Err(e) => format!("cannot run {py:?}: {e}"),
+            }
+        );
+    }
+}
+
+/// Runs `tests/python/<script>` with `args`, giving up after `timeout`.
+///
+/// # Panics
+/// When the interpreter cannot be started or the script hangs.
+pub fn run_python(script: &str, args: &[&std::ffi::OsStr], timeout: Duration) -> Output {
+    let path = repo_root().join("tests/python").join(script);
+    let mut child = Command::new(python())
+        .arg(&path)
+        .args(args)
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap_or_else(|e| panic!("running {} with {:?}: {e}", path.display(), python()));
+    let deadline = std::time::Instant::now() + timeout;
+    while child.try_wait().ok().flatten().is_none() {
+        if std::time::Instant::now() > deadline {
+            let _ = child.kill();
+            let out = child.wait_with_output().ok();
+            panic!(
+                "{} did not finish within {timeout:?}; output: {:?}",
+                path.display(),
+                out.map(|o| String::from_utf8_lossy(&o.stdout).into_owned())
+            );
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    child.wait_with_output().expect("the script's output")
+}
+
+/// The bytes of golden vector `name` (`HELLO_FRAME`, `REPLY_FRAME`, ...), read from
+/// `protocol/tests/golden.rs` so that the vectors have one home.
+///
+/// # Panics
+/// When the file or the vector is missing.
+pub fn golden(name: &str) -> Vec<u8> {
+    let path = repo_root().join("protocol/tests/golden.rs");
+    let text = std::fs::read_to_string(&path)
+        .unwrap_or_else(|e| panic!("reading {}: {e}", path.display()));
+    let start = text
+        .find(&format!("const {name}: &str ="))
+        .unwrap_or_else(|| panic!("no golden vector {name} in {}", path.display()));
+    let hex = text[start..].split('"').nth(1).unwrap_or_default();
+    hex.split_whitespace()
+        .map(|b| u8::from_str_radix(b, 16).expect("hex bytes"))
+        .collect()
+}

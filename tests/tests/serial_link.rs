@@ -1,0 +1,175 @@
+//! The `hil-sim` binary over its serial pty, opened with `serialport`: the golden hello, a table upload
+//! verified by status, scoring and the flash file's bytes, restarts on the same flash, and power cuts.
+
+use std::ffi::OsStr;
+use std::io::{Read, Write};
+use std::path::Path;
+use std::time::{Duration, Instant};
+
+use marionette_hil_sim::testing::{fixture_model_table, FrameClient};
+use marionette_hil_sim::{HilSimProcess, POWER_CUT};
+use marionette_protocol::table::table_chunks;
+use marionette_protocol::*;
+use marionette_tests::{golden, open_serial, start_hil_sim};
+use serialport::TTYPort;
+
+fn start_with_flash(flash: &Path, extra: &[&str]) -> (HilSimProcess, FrameClient<TTYPort>) {
+    let mut args = vec![OsStr::new("--flash"), flash.as_os_str()];
+    args.extend(extra.iter().map(OsStr::new));
+    let sim = start_hil_sim(&args);
+    let client = FrameClient::new(open_serial(&sim.endpoints().serial));
+    (sim, client)
+}
+
+fn active(client: &mut FrameClient<TTYPort>) -> Option<ActiveTable> {
+    match client
+        .request(&Request::TableStatus(TableKind::Models))
+        .unwrap()
+    {
+        Response::TableStatus(s) => s.active,
+        other => panic!("expected a table status, got {other:?}"),
+    }
+}
+
+/// The model table slots of the default layout: A at 0, B at 256 KiB; tables start after a 32-byte header.
+fn slot_bytes(flash: &Path, sequence: u32, len: u32) -> Vec<u8> {
+    let image = std::fs::read(flash).unwrap();
+    // Sequence 1 went to slot A, 2 to B, 3 to A...
+    let base = if sequence % 2 == 1 { 0 } else { 256 * 1024 } + 32;
+    image[base..base + len as usize].to_vec()
+}
+
+#[test]
+fn hello_over_the_pty_is_the_golden_vector() {
+    let sim = start_hil_sim::<&str>(&[]);
+    let mut port = open_serial(&sim.endpoints().serial);
+    let request = host::encode_request(
+        0,
+        &Request::Hello(Hello {
+            protocol_version: PROTOCOL_VERSION,
+        }),
+    )
+    .unwrap();
+    assert_eq!(request, golden("HELLO_FRAME"));
+    port.write_all(&request).unwrap();
+    let mut got = Vec::new();
+    let deadline = Instant::now() + Duration::from_secs(5);
+    let mut buf = [0u8; 64];
+    while !got.ends_with(&[0]) && Instant::now() < deadline {
+        if let Ok(n) = port.read(&mut buf) {
+            got.extend_from_slice(&buf[..n]);
+        }
+    }
+    assert_eq!(got, golden("REPLY_FRAME"), "the device's hello reply");
+    assert_eq!(sim.terminate().unwrap().code(), Some(0));
+}
+
+#[test]
+fn an_uploaded_table_is_verified_active_in_flash_and_survives_a_restart() {
+    let dir = tempfile::tempdir().unwrap();
+    let flash = dir.path().join("flash.bin");
+    let table = fixture_model_table(4, 6, 0.0);
+
+    let (sim, mut client) = start_with_flash(&flash, &[]);
+    assert_eq!(active(&mut client), None, "a fresh flash has no table");
+    let requests = table_chunks(TableKind::Models, &table);
+    let (activate, upload) = requests.split_last().unwrap();
+    for r in upload {
+        assert!(matches!(
+            client.request(r).unwrap(),
+            Response::Received { .. }
+        ));
+    }
+    assert_eq!(
+        client
+            .request(&Request::TableVerify(TableKind::Models))
+            .unwrap(),
+        Response::Ok
+    );
+    assert_eq!(client.request(activate).unwrap(), Response::Ok);
+    let first = active(&mut client).expect("active after the upload");
+    assert_eq!(
+        (first.len, first.crc, first.count, first.sequence),
+        (table.len() as u32, crc32(&table), 4, 1)
+    );
+    drop(client);
+    assert_eq!(sim.terminate().unwrap().code(), Some(0));
+    assert_eq!(
+        slot_bytes(&flash, 1, first.len),
+        table,
+        "the flash file holds the table"
+    );
+
+    // A restart boots the same table; a second upload goes to the other slot and wins.
+    let (sim, mut client) = start_with_flash(&flash, &[]);
+    assert_eq!(active(&mut client), Some(first));
+    let second = fixture_model_table(2, 3, 5.0);
+    client.upload(TableKind::Models, &second).unwrap();
+    drop(client);
+    assert_eq!(sim.terminate().unwrap().code(), Some(0));
+
+    let (sim, mut client) = start_with_flash(&flash, &[]);
+    let now = active(&mut client).unwrap();
+    assert_eq!((now.crc, now.sequence), (crc32(&second), 2));
+    assert_eq!(slot_bytes(&flash, 2, now.len), second);
+    drop(client);
+    assert_eq!(sim.terminate().unwrap().code(), Some(0));
+}
+
+#[test]
+fn a_power_cut_after_n_writes_then_a_restart_leaves_the_old_or_the_new_table() {
+    let dir = tempfile::tempdir().unwrap();
+    let flash = dir.path().join("flash.bin");
+    let old = fixture_model_table(3, 5, 0.0);
+    let new = fixture_model_table(3, 8, 3.0);
+    let (sim, mut client) = start_with_flash(&flash, &[]);
+    client.upload(TableKind::Models, &old).unwrap();
+    drop(client);
+    sim.terminate().unwrap();
+    let image_with_old = std::fs::read(&flash).unwrap();
+
+    // One program per chunk plus the slot header: the last cut point is after every write.
+    let writes = table_chunks(TableKind::Models, &new).len() - 1;
+    let mut seen_old = 0;
+    for n in 0..=writes {
+        std::fs::write(&flash, &image_with_old).unwrap();
+        let cut = n.to_string();
+        let (sim, mut client) = start_with_flash(&flash, &["--power-cut-after", &cut]);
+        client.timeout = Duration::from_millis(500);
+        let uploaded = client.upload(TableKind::Models, &new);
+        if n < writes {
+            assert!(
+                uploaded.is_err(),
+                "cut after {n} of {writes} writes, yet the upload finished"
+            );
+            assert!(
+                sim.wait_for_line(POWER_CUT, Duration::from_secs(5)),
+                "no power-cut event"
+            );
+        } else {
+            uploaded.unwrap();
+        }
+        drop(client);
+        assert_eq!(sim.terminate().unwrap().code(), Some(0));
+
+        let (sim, mut client) = start_with_flash(&flash, &[]);
+        let now = active(&mut client).expect("never no table");
+        assert!(
+            now.crc == crc32(&old) || now.crc == crc32(&new),
+            "cut after {n} writes: CRC {:#x} is neither table's",
+            now.crc
+        );
+        if now.crc == crc32(&old) {
+            seen_old += 1;
+        }
+        if n == writes {
+            assert_eq!(now.crc, crc32(&new), "an uncut upload is active");
+        }
+        drop(client);
+        sim.terminate().unwrap();
+    }
+    assert_eq!(
+        seen_old, writes,
+        "every cut before the header write keeps the old table"
+    );
+}
