@@ -21,20 +21,19 @@
 use marionette_protocol::table::{ModelView, MAX_STATES};
 use marionette_protocol::MAX_DIM;
 
+use crate::kernels::{log_densities, log_sum_exp, max_of, predict, EXP_ZERO_BELOW};
 use crate::math::{exp, ln};
 
 /// Below this the scale `c_t` is too small to trust in f32: the frame is redone in the log domain.
 pub const MIN_SCALE: f32 = 1e-10;
 /// Below this share of the best density the mixed step may miss terms that underflowed in `pred_j`.
 const MIN_MIXED_LOG: f32 = -69.0; // ln 1e-30
-/// `libm::expf(x)` is 0 for every `x` below this (it underflows past the smallest subnormal).
-const EXP_ZERO_BELOW: f32 = -104.0;
 /// A log transition at or below this is a zero (tables write zeros as `LOG_ZERO` = -1e4).
 const ZERO_TRANSITION_LOG: f32 = -5.0e3;
 /// Models with a transition below this run in the log domain (see the module docs).
 pub const MIN_DENSE_TRANSITION: f32 = 1e-30;
 /// Largest quadratic form used; keeps log-densities finite for huge (finite) features.
-const MAX_QUADRATIC: f32 = 1e30;
+pub(crate) const MAX_QUADRATIC: f32 = 1e30;
 
 /// The forward state of one model: RAM per model is `4 * (MAX_STATES + 2)` bytes.
 #[derive(Debug, Clone, Copy)]
@@ -87,12 +86,12 @@ impl Default for Forward {
 pub(crate) struct Arrays<'a> {
     pub(crate) n: usize,
     pub(crate) d: usize,
-    log_init: &'a [f32],
-    log_trans: &'a [f32],
-    trans: &'a [f32],
-    means: &'a [f32],
-    chol: &'a [f32],
-    log_norm: &'a [f32],
+    pub(crate) log_init: &'a [f32],
+    pub(crate) log_trans: &'a [f32],
+    pub(crate) trans: &'a [f32],
+    pub(crate) means: &'a [f32],
+    pub(crate) chol: &'a [f32],
+    pub(crate) log_norm: &'a [f32],
 }
 
 impl<'a> Arrays<'a> {
@@ -156,120 +155,6 @@ impl Scratch {
 
 /// Room for the arrays of the largest model, for tables that are not aligned.
 const SCRATCH: usize = MAX_STATES * (2 + 2 * MAX_STATES + MAX_DIM + MAX_DIM * (MAX_DIM + 1) / 2);
-
-/// `log b_j(x)` for every state into `out[..n]`, for a dimension known at compile time (so the quadratic
-/// form is unrolled; see [`log_densities`]).
-#[inline(always)]
-fn log_densities_d<const D: usize, const CLAMP: bool>(
-    a: &Arrays<'_>,
-    x: &[f32],
-    out: &mut [f32; MAX_STATES],
-) {
-    let p = D * (D + 1) / 2;
-    let mut xd = [0f32; D];
-    for (v, &xk) in xd.iter_mut().zip(x) {
-        *v = xk;
-    }
-    for ((o, mu), (u, &ln)) in out
-        .iter_mut()
-        .zip(a.means.chunks_exact(D))
-        .zip(a.chol.chunks_exact(p).zip(a.log_norm))
-    {
-        let mut diff = [0f32; D];
-        for ((dk, &mk), &xk) in diff.iter_mut().zip(mu).zip(&xd) {
-            *dk = xk - mk;
-        }
-        let mut q = 0.0;
-        let mut at = 0;
-        for r in 0..D {
-            let mut z = 0.0;
-            for (c, &dc) in diff.iter().enumerate().take(r + 1) {
-                z += u[at + c] * dc;
-            }
-            at += r + 1;
-            q += z * z;
-        }
-        // Also catches NaN (0 * inf when a huge feature overflows). The fast path skips this: a NaN or
-        // infinite density there makes c_t NaN or 0, which sends the frame to the clamped slow path.
-        if CLAMP && (q.is_nan() || q > MAX_QUADRATIC) {
-            q = MAX_QUADRATIC;
-        }
-        *o = ln - 0.5 * q;
-    }
-}
-
-/// `log b_j(x) = log_norm_j - 0.5 ||U_j (x - mu_j)||^2` for every state into `out[..n]`; `CLAMP` keeps
-/// every value finite for finite input.
-#[inline(always)]
-fn log_densities<const CLAMP: bool>(a: &Arrays<'_>, x: &[f32], out: &mut [f32; MAX_STATES]) {
-    match a.d {
-        1 => log_densities_d::<1, CLAMP>(a, x, out),
-        2 => log_densities_d::<2, CLAMP>(a, x, out),
-        3 => log_densities_d::<3, CLAMP>(a, x, out),
-        _ => log_densities_d::<4, CLAMP>(a, x, out),
-    }
-}
-
-/// `next_j = sum_i alpha_i a_ij` for `N` states known at compile time: the accumulators stay in FPU
-/// registers and each term costs a load and a multiply-add.
-#[inline(always)]
-fn predict_n<const N: usize>(
-    alpha: &[f32; MAX_STATES],
-    trans: &[f32],
-    next: &mut [f32; MAX_STATES],
-) {
-    let mut acc = [0f32; N];
-    for (row, &ai) in trans.chunks_exact(N).zip(alpha.iter()) {
-        for (s, &t) in acc.iter_mut().zip(row) {
-            *s += ai * t;
-        }
-    }
-    for (v, s) in next.iter_mut().zip(acc) {
-        *v = s;
-    }
-}
-
-/// [`predict_n`] for the model's number of states.
-fn predict(n: usize, alpha: &[f32; MAX_STATES], trans: &[f32], next: &mut [f32; MAX_STATES]) {
-    macro_rules! by_states {
-        ($($n:literal)*) => {
-            match n {
-                $($n => predict_n::<$n>(alpha, trans, next),)*
-                _ => {}
-            }
-        };
-    }
-    by_states!(1 2 3 4 5 6 7 8 9 10 11 12 13 14 15 16);
-}
-
-/// ln(sum exp(v)) of finite-or-minus-infinity values; `-inf` when all are. The largest term contributes
-/// exactly 1 and terms more than 104 below it exactly 0 (as `expf` would), so a column with one live term
-/// costs no `exp` and no `ln`.
-fn log_sum_exp(v: &[f32]) -> f32 {
-    let mut m = f32::NEG_INFINITY;
-    let mut at = 0;
-    for (k, &x) in v.iter().enumerate() {
-        if x > m {
-            m = x;
-            at = k;
-        }
-    }
-    if m == f32::NEG_INFINITY {
-        return m;
-    }
-    let mut s = 1.0;
-    for (k, &x) in v.iter().enumerate() {
-        let z = x - m;
-        if k != at && z > EXP_ZERO_BELOW {
-            s += exp(z);
-        }
-    }
-    if s == 1.0 {
-        m
-    } else {
-        m + ln(s)
-    }
-}
 
 /// A frame of a model that runs in the log domain: `f.alpha` holds `ln alpha`, normalised so that its
 /// log-sum-exp is 0.
@@ -400,18 +285,6 @@ fn step_unaligned(m: &ModelView<'_>, f: &mut Forward, x: &[f32], first: bool) {
     {
         step_any(&a, f, x, first, &mut Scratch::new());
     }
-}
-
-/// The largest of `v` (`f32::max` would call `fmaxf` on the M4); `-inf` for none.
-#[inline(always)]
-fn max_of(v: &[f32]) -> f32 {
-    let mut m = f32::NEG_INFINITY;
-    for &x in v {
-        if x > m {
-            m = x;
-        }
-    }
-    m
 }
 
 /// True when a model's transitions are too sparse for the scaled step (see the module docs).

@@ -21,6 +21,7 @@ pub mod device;
 pub mod fake_flash;
 pub mod forward;
 pub mod hal;
+mod kernels;
 pub mod math;
 pub mod player;
 pub mod scorer;

@@ -1,0 +1,146 @@
+//! The numeric kernels of the forward step: Gaussian log-densities, the transition product, max and
+//! log-sum-exp, written so that the M4 build keeps accumulators in FPU registers and avoids libm calls
+//! where the result is exact anyway.
+
+use marionette_protocol::table::MAX_STATES;
+
+use crate::forward::{Arrays, MAX_QUADRATIC};
+use crate::math::{exp, ln};
+
+/// `libm::expf(x)` is 0 for every `x` below this (it underflows past the smallest subnormal).
+pub(crate) const EXP_ZERO_BELOW: f32 = -104.0;
+
+/// `log b_j(x)` for every state into `out[..n]`, for a dimension known at compile time (so the quadratic
+/// form is unrolled; see [`log_densities`]).
+#[inline(always)]
+pub(crate) fn log_densities_d<const D: usize, const CLAMP: bool>(
+    a: &Arrays<'_>,
+    x: &[f32],
+    out: &mut [f32; MAX_STATES],
+) {
+    let p = D * (D + 1) / 2;
+    let mut xd = [0f32; D];
+    for (v, &xk) in xd.iter_mut().zip(x) {
+        *v = xk;
+    }
+    for ((o, mu), (u, &ln)) in out
+        .iter_mut()
+        .zip(a.means.chunks_exact(D))
+        .zip(a.chol.chunks_exact(p).zip(a.log_norm))
+    {
+        let mut diff = [0f32; D];
+        for ((dk, &mk), &xk) in diff.iter_mut().zip(mu).zip(&xd) {
+            *dk = xk - mk;
+        }
+        let mut q = 0.0;
+        let mut at = 0;
+        for r in 0..D {
+            let mut z = 0.0;
+            for (c, &dc) in diff.iter().enumerate().take(r + 1) {
+                z += u[at + c] * dc;
+            }
+            at += r + 1;
+            q += z * z;
+        }
+        // Also catches NaN (0 * inf when a huge feature overflows). The fast path skips this: a NaN or
+        // infinite density there makes c_t NaN or 0, which sends the frame to the clamped slow path.
+        if CLAMP && (q.is_nan() || q > MAX_QUADRATIC) {
+            q = MAX_QUADRATIC;
+        }
+        *o = ln - 0.5 * q;
+    }
+}
+
+/// `log b_j(x) = log_norm_j - 0.5 ||U_j (x - mu_j)||^2` for every state into `out[..n]`; `CLAMP` keeps
+/// every value finite for finite input.
+#[inline(always)]
+pub(crate) fn log_densities<const CLAMP: bool>(
+    a: &Arrays<'_>,
+    x: &[f32],
+    out: &mut [f32; MAX_STATES],
+) {
+    match a.d {
+        1 => log_densities_d::<1, CLAMP>(a, x, out),
+        2 => log_densities_d::<2, CLAMP>(a, x, out),
+        3 => log_densities_d::<3, CLAMP>(a, x, out),
+        _ => log_densities_d::<4, CLAMP>(a, x, out),
+    }
+}
+
+/// `next_j = sum_i alpha_i a_ij` for `N` states known at compile time: the accumulators stay in FPU
+/// registers and each term costs a load and a multiply-add.
+#[inline(always)]
+pub(crate) fn predict_n<const N: usize>(
+    alpha: &[f32; MAX_STATES],
+    trans: &[f32],
+    next: &mut [f32; MAX_STATES],
+) {
+    let mut acc = [0f32; N];
+    for (row, &ai) in trans.chunks_exact(N).zip(alpha.iter()) {
+        for (s, &t) in acc.iter_mut().zip(row) {
+            *s += ai * t;
+        }
+    }
+    for (v, s) in next.iter_mut().zip(acc) {
+        *v = s;
+    }
+}
+
+/// [`predict_n`] for the model's number of states.
+pub(crate) fn predict(
+    n: usize,
+    alpha: &[f32; MAX_STATES],
+    trans: &[f32],
+    next: &mut [f32; MAX_STATES],
+) {
+    macro_rules! by_states {
+        ($($n:literal)*) => {
+            match n {
+                $($n => predict_n::<$n>(alpha, trans, next),)*
+                _ => {}
+            }
+        };
+    }
+    by_states!(1 2 3 4 5 6 7 8 9 10 11 12 13 14 15 16);
+}
+
+/// ln(sum exp(v)) of finite-or-minus-infinity values; `-inf` when all are. The largest term contributes
+/// exactly 1 and terms more than 104 below it exactly 0 (as `expf` would), so a column with one live term
+/// costs no `exp` and no `ln`.
+pub(crate) fn log_sum_exp(v: &[f32]) -> f32 {
+    let mut m = f32::NEG_INFINITY;
+    let mut at = 0;
+    for (k, &x) in v.iter().enumerate() {
+        if x > m {
+            m = x;
+            at = k;
+        }
+    }
+    if m == f32::NEG_INFINITY {
+        return m;
+    }
+    let mut s = 1.0;
+    for (k, &x) in v.iter().enumerate() {
+        let z = x - m;
+        if k != at && z > EXP_ZERO_BELOW {
+            s += exp(z);
+        }
+    }
+    if s == 1.0 {
+        m
+    } else {
+        m + ln(s)
+    }
+}
+
+/// The largest of `v` (`f32::max` would call `fmaxf` on the M4); `-inf` for none.
+#[inline(always)]
+pub(crate) fn max_of(v: &[f32]) -> f32 {
+    let mut m = f32::NEG_INFINITY;
+    for &x in v {
+        if x > m {
+            m = x;
+        }
+    }
+    m
+}
