@@ -357,14 +357,15 @@ impl SerialPort {
         }
     }
 
-    /// Reads what the link has, handles it, and runs the player.
+    /// Reads what the link has (up to 4 KiB), handles it, and runs the player.
     pub fn poll<F: Flash, P: Pwm, C: Clock>(
         &mut self,
         device: &mut Device<F, P, C>,
         link: &mut impl Link,
     ) {
         let mut buf = [0u8; 64];
-        loop {
+        // At most 4 KiB per call, so that a flooding link cannot starve the servo frames and the watchdog.
+        for _ in 0..64 {
             let n = link.read(&mut buf).min(buf.len());
             if n == 0 {
                 break;

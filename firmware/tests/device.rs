@@ -31,7 +31,9 @@ fn exchange(dev: &mut Dev<'_>, port: &mut SerialPort, reqs: &[Request]) -> Vec<R
     for (i, r) in reqs.iter().enumerate() {
         link.incoming.extend(encode_request(i as u8, r).unwrap());
     }
-    port.poll(dev, &mut link);
+    while !link.incoming.is_empty() {
+        port.poll(dev, &mut link);
+    }
     ResponseReader::new()
         .feed(&link.outgoing)
         .into_iter()
