@@ -137,3 +137,97 @@ impl FaultyStream {
         self.queue.clear();
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn config(drop: f64, flip: f64, delay: f64) -> FaultConfig {
+        FaultConfig {
+            seed: 42,
+            drop,
+            flip,
+            delay,
+            delay_by: Duration::from_millis(10),
+            direction: FaultDirection::Both,
+        }
+    }
+
+    fn run(stream: &mut FaultyStream, bytes: &[u8], now: Instant) -> Vec<u8> {
+        stream.push(bytes, now);
+        let mut out = Vec::new();
+        stream.pop_due(now + Duration::from_secs(1), &mut out);
+        out
+    }
+
+    #[test]
+    fn a_clean_stream_passes_bytes_at_once() {
+        let now = Instant::now();
+        let mut s = config(0.0, 0.0, 0.0).to_device();
+        s.push(b"abc", now);
+        let mut out = Vec::new();
+        s.pop_due(now, &mut out);
+        assert_eq!(out, b"abc");
+    }
+
+    #[test]
+    fn the_same_seed_gives_the_same_faults_and_rates_are_roughly_kept() {
+        let data: Vec<u8> = (0..10_000).map(|i| (i % 251) as u8).collect();
+        let now = Instant::now();
+        let a = run(&mut config(0.1, 0.0, 0.0).to_device(), &data, now);
+        let b = run(&mut config(0.1, 0.0, 0.0).to_device(), &data, now);
+        assert_eq!(a, b);
+        assert!(
+            (8_700..9_300).contains(&a.len()),
+            "{} of 10000 kept",
+            a.len()
+        );
+        let flipped = run(&mut config(0.0, 0.05, 0.0).to_host(), &data, now);
+        assert_eq!(flipped.len(), data.len());
+        let changed: Vec<u32> = flipped
+            .iter()
+            .zip(&data)
+            .map(|(x, y)| (x ^ y).count_ones())
+            .filter(|&bits| bits > 0)
+            .collect();
+        assert!(changed.iter().all(|&bits| bits == 1), "one bit per flip");
+        assert!(
+            (350..650).contains(&changed.len()),
+            "{} flips",
+            changed.len()
+        );
+    }
+
+    #[test]
+    fn a_delayed_byte_holds_back_the_ones_behind_it_and_order_is_kept() {
+        let now = Instant::now();
+        let mut s = config(0.0, 0.0, 0.3).to_device();
+        let data: Vec<u8> = (0..200).map(|i| i as u8).collect();
+        s.push(&data, now);
+        let mut early = Vec::new();
+        s.pop_due(now, &mut early);
+        assert!(early.len() < data.len(), "some bytes are held");
+        assert_eq!(
+            early,
+            data[..early.len()],
+            "the bytes before the first delay pass"
+        );
+        assert_eq!(s.next_due(), Some(now + Duration::from_millis(10)));
+        let mut rest = Vec::new();
+        s.pop_due(now + Duration::from_millis(10), &mut rest);
+        early.extend(rest);
+        assert_eq!(early, data, "nothing lost, nothing reordered");
+    }
+
+    #[test]
+    fn the_direction_option_spares_the_other_way() {
+        let data = [7u8; 1000];
+        let now = Instant::now();
+        let c = FaultConfig {
+            direction: FaultDirection::ToHost,
+            ..config(0.5, 0.0, 0.0)
+        };
+        assert_eq!(run(&mut c.to_device(), &data, now).len(), 1000);
+        assert!(run(&mut c.to_host(), &data, now).len() < 700);
+    }
+}

@@ -92,3 +92,44 @@ impl Endpoints {
         Self::read_ready(reader.lines())
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn endpoints() -> Endpoints {
+        Endpoints {
+            serial: "/tmp/a b/serial".into(),
+            can: "/dev/pts/7".into(),
+            flash: "/tmp/flash.bin".into(),
+        }
+    }
+
+    #[test]
+    fn the_block_round_trips_even_with_spaces_in_paths() {
+        let mut out = Vec::new();
+        endpoints().write_ready(&mut out).unwrap();
+        let text = String::from_utf8(out.clone()).unwrap();
+        assert_eq!(
+            text,
+            "ready\nserial /tmp/a b/serial\ncan /dev/pts/7\nflash /tmp/flash.bin\n"
+        );
+        assert_eq!(Endpoints::read_ready_from(&out[..]).unwrap(), endpoints());
+    }
+
+    #[test]
+    fn a_cut_or_garbled_block_is_refused_with_the_line() {
+        let cut = Endpoints::read_ready_from(&b"noise\nready\nserial /x\n"[..]);
+        assert!(
+            matches!(cut, Err(ReadyError::Ended(ref seen)) if seen.len() == 3),
+            "{cut:?}"
+        );
+        let wrong = Endpoints::read_ready_from(&b"ready\ncan /x\n"[..]);
+        match wrong {
+            Err(ReadyError::Line { line, expected }) => {
+                assert_eq!((line.as_str(), expected), ("can /x", "serial"))
+            }
+            other => panic!("{other:?}"),
+        }
+    }
+}

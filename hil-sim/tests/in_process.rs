@@ -242,7 +242,7 @@ fn damaged_bytes_never_give_a_wrong_reply() {
     }
     assert!(
         (20..60).contains(&good),
-        "{good} of 60 hellos answered intact"
+        "{good} of 60 hellos answered intact (seed 7 gives 30)"
     );
 }
 
@@ -310,4 +310,64 @@ fn slcan_uploads_a_table_in_several_iso_tp_messages() {
     let reply = host.exchange(&packet, Duration::from_secs(2)).unwrap();
     let active = status(host::decode_response(&reply).unwrap().1).unwrap();
     assert_eq!(active.crc, crc32(&table));
+}
+
+#[test]
+fn playback_is_recorded_on_the_pwm_outputs_with_device_timestamps() {
+    use marionette_protocol::table::{motor_table, ProgramSpec};
+    let config = SimConfig {
+        clock: marionette_hil_sim::SimClock::manual(),
+        ..SimConfig::default()
+    };
+    let mut device = SimDevice::boot(&config).unwrap();
+    let rest = device.pwm().log().events.len();
+    assert_eq!(rest, 8, "boot puts every channel at rest");
+    let keyframes = [[1500u16; 8], [1900; 8], [1100; 8]];
+    let table = motor_table(&[ProgramSpec {
+        concept_id: 4,
+        frame_rate_hz: 5,
+        keyframes: &keyframes,
+    }])
+    .unwrap();
+    for request in table_chunks(TableKind::Motor, &table) {
+        let reply = device.firmware_mut().handle(request).unwrap();
+        assert!(
+            matches!(reply, Response::Ok | Response::Received { .. }),
+            "{reply:?}"
+        );
+    }
+    let reply = device
+        .firmware_mut()
+        .handle(Request::Play(Play { concept_id: 4 }));
+    assert_eq!(reply, Some(Response::Ok));
+    let clock = device.clock().clone();
+    for _ in 0..20 {
+        clock.advance(20_000);
+        device.firmware_mut().tick();
+    }
+    let log = device.pwm().log();
+    let moves: Vec<_> = log.events.iter().skip(rest).collect();
+    assert!(
+        moves.len() >= 8 * 10,
+        "{} changes in 400 ms of playback",
+        moves.len()
+    );
+    assert!(
+        moves.windows(2).all(|w| w[0].t_us <= w[1].t_us),
+        "time-ordered"
+    );
+    assert!(moves
+        .iter()
+        .all(|e| e.t_us % 20_000 == 0 && e.t_us <= 400_000));
+    assert!(moves.iter().all(|e| (1000..=2000).contains(&e.pulse_us)));
+    let ch0: Vec<u16> = moves
+        .iter()
+        .filter(|e| e.channel == 0)
+        .map(|e| e.pulse_us)
+        .collect();
+    assert!(
+        ch0.windows(2).all(|w| w[0].abs_diff(w[1]) <= 20),
+        "slew limit: {ch0:?}"
+    );
+    assert_eq!(log.current[0], *ch0.last().unwrap());
 }
