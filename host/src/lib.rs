@@ -11,3 +11,5 @@ pub mod eval;
 pub mod fsutil;
 pub mod hmm;
 pub mod learner;
+pub mod link;
+pub mod tables;

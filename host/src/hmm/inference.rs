@@ -9,10 +9,6 @@ use super::{GaussianHmm, Sequence};
 
 /// A frame whose scaled mass falls below this is recomputed in the log domain.
 const UNDERFLOW: f64 = 1e-200;
-/// Scoring drops forward variables below this share of the frame's mass (beam pruning): it changes a
-/// log-likelihood by less than `T · n · 1e-30`, and spares the density and `exp` of states far from the
-/// path, which are most states of a left-to-right model at any frame.
-const PRUNE: f64 = 1e-30;
 
 /// The result of a full forward pass.
 #[derive(Clone, Debug)]
@@ -28,6 +24,9 @@ pub struct Forward {
     pub emit: Vec<f64>,
     /// The log-densities, `−∞` for states that cannot be occupied.
     pub log_b: Vec<f64>,
+    /// False when a reachable state's share fell below f64's range: the scaled variables lost paths and
+    /// the sequence must be handled in the log domain ([`log_domain_posteriors`]).
+    pub exact: bool,
 }
 
 impl Forward {
@@ -109,35 +108,106 @@ pub(crate) fn predict(alpha: &[f64], trans: &[f64], spans: &[(usize, usize)], pr
     }
 }
 
+/// The states reachable at the next frame from those reachable now (structurally, by non-zero transitions).
+fn advance_reach(
+    trans: &[f64],
+    spans: &[(usize, usize)],
+    reach: &mut Vec<bool>,
+    next: &mut Vec<bool>,
+) {
+    let n = reach.len();
+    next.iter_mut().for_each(|r| *r = false);
+    for (i, &(lo, hi)) in spans.iter().enumerate() {
+        if reach[i] {
+            for j in lo..hi {
+                next[j] |= trans[i * n + j] > 0.0;
+            }
+        }
+    }
+    std::mem::swap(reach, next);
+}
+
 /// `log P(x | λ)` without storing the forward variables (the scoring hot path). An empty sequence has
 /// likelihood 1.
+///
+/// The scaled pass keeps each state's share of the frame's mass; a share below f64's range (1e-308) becomes
+/// 0 and its paths are lost, although a later frame may favour them by hundreds of nats (cross-class scores
+/// of tight models do). So the pass tracks which states are reachable at all, and when one of them drops to
+/// exactly 0 the sequence is scored again in the log domain, which is exact.
 pub fn log_likelihood(hmm: &GaussianHmm, x: &Sequence) -> f64 {
     let n = hmm.n_states();
     let mut buf = vec![0.0; 3 * n];
     let (alpha, rest) = buf.split_at_mut(n);
     let (pred, logb) = rest.split_at_mut(n);
     let spans = row_spans(hmm.trans(), n);
+    let mut reach: Vec<bool> = hmm.start().iter().map(|&p| p > 0.0).collect();
+    let mut next_reach = vec![false; n];
     pred.copy_from_slice(hmm.start());
     let mut ll = 0.0;
     for (t, o) in x.frames().enumerate() {
         if t > 0 {
             predict(alpha, hmm.trans(), &spans, pred);
+            advance_reach(hmm.trans(), &spans, &mut reach, &mut next_reach);
         }
         for ((l, g), p) in logb.iter_mut().zip(hmm.states()).zip(pred.iter()) {
             // `step` ignores the densities of states that cannot be occupied.
             *l = if *p > 0.0 { g.log_density(o) } else { 0.0 };
         }
         ll += step(pred, logb, alpha).0;
-        alpha
-            .iter_mut()
-            .filter(|a| **a < PRUNE)
-            .for_each(|a| *a = 0.0);
+        if alpha.iter().zip(&reach).any(|(a, r)| *r && *a == 0.0) {
+            return log_likelihood_log_domain(hmm, x);
+        }
     }
     ll
 }
 
+/// The forward algorithm entirely in the log domain (`ln α`, log-sum-exp over each row's band): slower,
+/// and exact where the scaled pass loses a state.
+pub fn log_likelihood_log_domain(hmm: &GaussianHmm, x: &Sequence) -> f64 {
+    let n = hmm.n_states();
+    let spans = row_spans(hmm.trans(), n);
+    let log_a: Vec<f64> = hmm.trans().iter().map(|a| a.ln()).collect();
+    let mut la: Vec<f64> = hmm.start().iter().map(|p| p.ln()).collect();
+    let mut next = vec![f64::NEG_INFINITY; n];
+    for (t, o) in x.frames().enumerate() {
+        if t > 0 {
+            next.iter_mut().for_each(|v| *v = f64::NEG_INFINITY);
+            // next_j = log Σ_i exp(la_i + ln a_ij), accumulated pairwise to stay in one pass.
+            for (i, &(lo, hi)) in spans.iter().enumerate() {
+                if la[i] == f64::NEG_INFINITY {
+                    continue;
+                }
+                for j in lo..hi {
+                    let v = la[i] + log_a[i * n + j];
+                    let (a, b) = if v > next[j] {
+                        (v, next[j])
+                    } else {
+                        (next[j], v)
+                    };
+                    next[j] = if b == f64::NEG_INFINITY {
+                        a
+                    } else {
+                        a + (b - a).exp().ln_1p()
+                    };
+                }
+            }
+            std::mem::swap(&mut la, &mut next);
+        }
+        for (l, g) in la.iter_mut().zip(hmm.states()) {
+            if *l > f64::NEG_INFINITY {
+                *l += g.log_density(o);
+            }
+        }
+    }
+    if x.is_empty() {
+        return 0.0;
+    }
+    let m = la.iter().cloned().fold(f64::NEG_INFINITY, f64::max);
+    m + la.iter().map(|v| (v - m).exp()).sum::<f64>().ln()
+}
+
 /// The full forward pass (training's): the log-density of every state that can be occupied at each frame
-/// (`−∞` for the others, which the backward pass then ignores too), pruned like scoring.
+/// (`−∞` for the others, which the backward pass then ignores too).
 pub fn forward(hmm: &GaussianHmm, x: &Sequence) -> Forward {
     let n = hmm.n_states();
     let t_len = x.len();
@@ -148,10 +218,14 @@ pub fn forward(hmm: &GaussianHmm, x: &Sequence) -> Forward {
     let mut shift = Vec::with_capacity(t_len);
     let mut pred = hmm.start().to_vec();
     let spans = row_spans(hmm.trans(), n);
+    let mut reach: Vec<bool> = hmm.start().iter().map(|&p| p > 0.0).collect();
+    let mut next_reach = vec![false; n];
+    let mut exact = true;
     for t in 0..t_len {
         if t > 0 {
             let (done, _) = alpha.split_at(t * n);
             predict(&done[(t - 1) * n..], hmm.trans(), &spans, &mut pred);
+            advance_reach(hmm.trans(), &spans, &mut reach, &mut next_reach);
         }
         let o = x.frame(t);
         let lb = &mut log_b[t * n..(t + 1) * n];
@@ -192,12 +266,8 @@ pub fn forward(hmm: &GaussianHmm, x: &Sequence) -> Forward {
             shifted_emissions(lb, m, e);
         }
         let inv = 1.0 / c;
-        for a in a.iter_mut() {
-            *a *= inv;
-            if *a < PRUNE {
-                *a = 0.0;
-            }
-        }
+        a.iter_mut().for_each(|v| *v *= inv);
+        exact &= !a.iter().zip(&reach).any(|(a, r)| *r && *a == 0.0);
         log_scale.push(m + c.ln());
         shift.push(m);
     }
@@ -207,7 +277,59 @@ pub fn forward(hmm: &GaussianHmm, x: &Sequence) -> Forward {
         shift,
         emit,
         log_b,
+        exact,
     }
+}
+
+/// State posteriors `γ` (row-major `T x n`), the summed transition posteriors `Σ_t ξ_t` (`n x n`) and the
+/// log-likelihood, all computed in the log domain: exact for sequences the scaled pass cannot hold.
+pub fn log_domain_posteriors(hmm: &GaussianHmm, x: &Sequence) -> (Vec<f64>, Vec<f64>, f64) {
+    let n = hmm.n_states();
+    let t_len = x.len();
+    let log_a: Vec<f64> = hmm.trans().iter().map(|a| a.ln()).collect();
+    let lb: Vec<f64> = hmm.log_emissions(x);
+    let mut la = vec![f64::NEG_INFINITY; t_len * n];
+    let mut lbeta = vec![0.0; t_len * n];
+    for j in 0..n.min(la.len()) {
+        la[j] = hmm.start()[j].ln() + lb[j];
+    }
+    for t in 1..t_len {
+        for j in 0..n {
+            let v = log_sum_exp((0..n).map(|i| la[(t - 1) * n + i] + log_a[i * n + j]));
+            la[t * n + j] = v + lb[t * n + j];
+        }
+    }
+    for t in (0..t_len.saturating_sub(1)).rev() {
+        for i in 0..n {
+            lbeta[t * n + i] = log_sum_exp(
+                (0..n).map(|j| log_a[i * n + j] + lb[(t + 1) * n + j] + lbeta[(t + 1) * n + j]),
+            );
+        }
+    }
+    let ll = if t_len == 0 {
+        0.0
+    } else {
+        log_sum_exp(la[(t_len - 1) * n..].iter().copied())
+    };
+    let gamma: Vec<f64> = la
+        .iter()
+        .zip(&lbeta)
+        .map(|(a, b)| (a + b - ll).exp())
+        .collect();
+    let mut xi = vec![0.0; n * n];
+    for t in 0..t_len.saturating_sub(1) {
+        for i in 0..n {
+            for j in 0..n {
+                let v =
+                    la[t * n + i] + log_a[i * n + j] + lb[(t + 1) * n + j] + lbeta[(t + 1) * n + j]
+                        - ll;
+                if v > f64::NEG_INFINITY {
+                    xi[i * n + j] += v.exp();
+                }
+            }
+        }
+    }
+    (gamma, xi, ll)
 }
 
 /// `exp(log b_j(o_t) − m_t)`, capped at 1 for states the forward pass could not reach.
@@ -298,6 +420,7 @@ pub fn backward(hmm: &GaussianHmm, fwd: &Forward) -> Backward {
 }
 
 fn log_sum_exp(it: impl Iterator<Item = f64> + Clone) -> f64 {
+    // Used on the slow paths only (log-domain frames and sequences).
     let m = it.clone().fold(f64::NEG_INFINITY, f64::max);
     if !m.is_finite() {
         return m;
@@ -308,6 +431,9 @@ fn log_sum_exp(it: impl Iterator<Item = f64> + Clone) -> f64 {
 /// State posteriors `γ_t(i) = P(q_t = i | x)`, row-major `T x n`.
 pub fn posteriors(hmm: &GaussianHmm, x: &Sequence) -> Vec<f64> {
     let fwd = forward(hmm, x);
+    if !fwd.exact {
+        return log_domain_posteriors(hmm, x).0;
+    }
     let bwd = backward(hmm, &fwd);
     gamma(hmm.n_states(), &fwd.alpha, &bwd.beta)
 }

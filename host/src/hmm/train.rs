@@ -10,7 +10,7 @@ use nalgebra::DMatrix;
 use rand::Rng;
 use serde::{Deserialize, Serialize};
 
-use super::inference::{backward, forward, row_spans};
+use super::inference::{backward, forward, log_domain_posteriors, row_spans};
 use super::kmeans;
 use super::{Gaussian, GaussianHmm, HmmError, Sequence};
 
@@ -449,6 +449,10 @@ fn e_step(hmm: &GaussianHmm, seqs: &[Sequence], weights: &[f64]) -> Stats {
             continue;
         }
         let fwd = forward(hmm, x);
+        if !fwd.exact {
+            accumulate_log_domain(hmm, x, wt, &mut st, &mut acc2);
+            continue;
+        }
         let bwd = backward(hmm, &fwd);
         let beta = &bwd.beta;
         st.ll += wt * fwd.log_likelihood();
@@ -521,6 +525,43 @@ fn e_step(hmm: &GaussianHmm, seqs: &[Sequence], weights: &[f64]) -> Stats {
         m.sum_sq = vec![acc[3], 0.0, acc[4], acc[5]];
     }
     st
+}
+
+/// The E-step of one sequence that the scaled pass cannot hold, from log-domain posteriors.
+fn accumulate_log_domain(
+    hmm: &GaussianHmm,
+    x: &Sequence,
+    wt: f64,
+    st: &mut Stats,
+    acc2: &mut [f64],
+) {
+    let n = hmm.n_states();
+    let (g, xi, ll) = log_domain_posteriors(hmm, x);
+    st.ll += wt * ll;
+    st.frames += wt * x.len() as f64;
+    st.weight += wt;
+    for (s, g0) in st.start.iter_mut().zip(&g[..n]) {
+        *s += wt * g0;
+    }
+    for (t, o) in x.frames().enumerate() {
+        for j in 0..n {
+            let gj = wt * g[t * n + j];
+            if o.len() == 2 {
+                let acc = &mut acc2[6 * j..6 * j + 6];
+                acc[0] += gj;
+                acc[1] += gj * o[0];
+                acc[2] += gj * o[1];
+                acc[3] += gj * o[0] * o[0];
+                acc[4] += gj * o[0] * o[1];
+                acc[5] += gj * o[1] * o[1];
+            } else if gj > 0.0 {
+                st.emit[j].add(o, gj);
+            }
+        }
+    }
+    for (acc, v) in st.trans.iter_mut().zip(&xi) {
+        *acc += wt * v;
+    }
 }
 
 fn normalise_or_keep(row: &[f64], old: &[f64]) -> Vec<f64> {

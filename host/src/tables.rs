@@ -1,0 +1,171 @@
+//! The tables the device is sent: the learner's models (LTM prototypes and WM exemplars, both scored) with
+//! their concepts' names, in the f32 form of `marionette_protocol::table`.
+
+use marionette_protocol::message::{Capacities, ModelKind as WireKind};
+use marionette_protocol::table::{model_table, ModelSpec};
+
+use crate::hmm::GaussianHmm;
+use crate::learner::{Memory, Model, ModelKind};
+
+/// The f32 arrays of one model, owned (a [`ModelSpec`] borrows them).
+pub struct ModelArrays {
+    id: u16,
+    kind: WireKind,
+    concept_id: u16,
+    name: String,
+    log_init: Vec<f32>,
+    log_trans: Vec<f32>,
+    means: Vec<f32>,
+    chol: Vec<f32>,
+    log_norm: Vec<f32>,
+}
+
+/// Why a memory cannot become a table.
+#[derive(Debug, thiserror::Error, PartialEq)]
+pub enum TableBuildError {
+    /// An id beyond the wire format's 16 bits.
+    #[error("{what} id {id} does not fit the device's 16-bit ids")]
+    Id {
+        /// Model or concept.
+        what: &'static str,
+        /// The id.
+        id: u32,
+    },
+    /// The device cannot hold even every LTM prototype.
+    #[error("the device holds {max} models but the memory has {prototypes} LTM prototypes")]
+    TooManyPrototypes {
+        /// Prototypes in memory.
+        prototypes: usize,
+        /// The device's capacity.
+        max: usize,
+    },
+    /// The protocol's writer refused the table.
+    #[error("the model table is invalid: {0}")]
+    Table(String),
+}
+
+fn short_name(name: &str) -> String {
+    // At most 16 bytes, cut at a character boundary.
+    let mut end = name.len().min(marionette_protocol::MAX_NAME);
+    while !name.is_char_boundary(end) {
+        end -= 1;
+    }
+    name[..end].to_string()
+}
+
+impl ModelArrays {
+    /// The device's form of `hmm`.
+    pub fn new(id: u16, kind: WireKind, concept_id: u16, name: &str, hmm: &GaussianHmm) -> Self {
+        let d = hmm.dim();
+        let ln = |p: f64| {
+            if p > 0.0 {
+                p.ln() as f32
+            } else {
+                f32::NEG_INFINITY
+            }
+        };
+        let mut chol = Vec::new();
+        let mut means = Vec::new();
+        for g in hmm.states() {
+            means.extend(g.mean().iter().map(|&m| m as f32));
+            let u = g.prec_chol();
+            for i in 0..d {
+                for j in 0..=i {
+                    chol.push(u[i * d + j] as f32);
+                }
+            }
+        }
+        ModelArrays {
+            id,
+            kind,
+            concept_id,
+            name: short_name(name),
+            log_init: hmm.start().iter().map(|&p| ln(p)).collect(),
+            log_trans: hmm.trans().iter().map(|&p| ln(p)).collect(),
+            means,
+            chol,
+            log_norm: hmm.states().iter().map(|g| g.log_norm() as f32).collect(),
+        }
+    }
+
+    /// Borrowed as the protocol's writer wants it.
+    pub fn spec(&self) -> ModelSpec<'_> {
+        ModelSpec {
+            id: self.id,
+            kind: self.kind,
+            concept_id: self.concept_id,
+            name: &self.name,
+            log_init: &self.log_init,
+            log_trans: &self.log_trans,
+            means: &self.means,
+            chol: &self.chol,
+            log_norm: &self.log_norm,
+        }
+    }
+}
+
+/// A model table built from a memory, and what had to be left out.
+pub struct BuiltTable {
+    /// The table's bytes.
+    pub bytes: Vec<u8>,
+    /// The models it holds, in table order.
+    pub models: Vec<u32>,
+    /// Exemplars that did not fit the device (oldest first).
+    pub left_out: Vec<u32>,
+}
+
+fn to_u16(what: &'static str, id: u32) -> Result<u16, TableBuildError> {
+    u16::try_from(id).map_err(|_| TableBuildError::Id { what, id })
+}
+
+/// The models of `mem` that a device with `caps` can hold: every LTM prototype, then the most recent WM
+/// exemplars that fit (by count and table size).
+pub fn model_table_for(mem: &Memory, caps: &Capacities) -> Result<BuiltTable, TableBuildError> {
+    let arrays = |m: &Model| -> Result<ModelArrays, TableBuildError> {
+        let kind = match m.kind {
+            ModelKind::Prototype => WireKind::Prototype,
+            ModelKind::Exemplar => WireKind::Exemplar,
+        };
+        let name = mem.concept(m.concept).map_or("", |c| c.name.as_str());
+        Ok(ModelArrays::new(
+            to_u16("model", m.id)?,
+            kind,
+            to_u16("concept", m.concept)?,
+            name,
+            &m.hmm,
+        ))
+    };
+    let mut chosen: Vec<&Model> = mem.of_kind(ModelKind::Prototype).collect();
+    let mut exemplars: Vec<&Model> = mem.of_kind(ModelKind::Exemplar).collect();
+    exemplars.sort_by_key(|m| std::cmp::Reverse(m.id));
+    let max = caps.max_models as usize;
+    if chosen.len() > max {
+        return Err(TableBuildError::TooManyPrototypes {
+            prototypes: chosen.len(),
+            max,
+        });
+    }
+    let mut left_out = Vec::new();
+    let mut all: Vec<ModelArrays> = chosen.iter().map(|m| arrays(m)).collect::<Result<_, _>>()?;
+    for m in exemplars {
+        let a = arrays(m)?;
+        all.push(a);
+        let fits = all.len() <= max
+            && model_table(&all.iter().map(|a| a.spec()).collect::<Vec<_>>())
+                .is_ok_and(|t| t.len() <= caps.max_model_table as usize);
+        if fits {
+            chosen.push(m);
+        } else {
+            all.pop();
+            left_out.push(m.id);
+        }
+    }
+    left_out.reverse();
+    let specs: Vec<ModelSpec> = all.iter().map(|a| a.spec()).collect();
+    let bytes = model_table(&specs).map_err(|e| TableBuildError::Table(e.to_string()))?;
+    Ok(BuiltTable {
+        bytes,
+        models: chosen.iter().map(|m| m.id).collect(),
+        left_out,
+    })
+}
