@@ -235,3 +235,79 @@ impl Flash for SimFlash {
         self.mirror(r)
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn nor_rules_programming_needs_erased_bytes_and_erase_needs_sectors() {
+        let mut f = SimFlash::in_memory(4 * ERASE_SIZE);
+        f.program(10, &[1, 2, 3]).unwrap();
+        assert_eq!(
+            f.program(11, &[9]),
+            Err(FlashError::NotErased { offset: 11 })
+        );
+        assert_eq!(
+            f.erase(100, ERASE_SIZE),
+            Err(FlashError::Unaligned { offset: 100 })
+        );
+        assert!(matches!(
+            f.program(4 * ERASE_SIZE - 1, &[0, 0]),
+            Err(FlashError::OutOfBounds { .. })
+        ));
+        f.erase(0, ERASE_SIZE).unwrap();
+        f.program(11, &[9]).unwrap();
+        assert_eq!(&f.read()[10..12], &[0xFF, 9]);
+        assert_eq!(
+            f.programs(),
+            2,
+            "refused programs and erases are not writes"
+        );
+    }
+
+    #[test]
+    fn a_power_cut_tears_the_write_and_then_nothing_changes() {
+        let mut f = SimFlash::in_memory(ERASE_SIZE);
+        f.cut_power_after(1);
+        f.program(0, &[1; 8]).unwrap();
+        assert_eq!(f.program(8, &[2; 8]), Err(FlashError::PowerCut));
+        assert!(f.power().is_cut());
+        assert_eq!(
+            &f.read()[8..16],
+            &[2, 2, 2, 2, 0xFF, 0xFF, 0xFF, 0xFF],
+            "half landed"
+        );
+        assert_eq!(f.erase(0, ERASE_SIZE), Err(FlashError::PowerCut));
+        assert_eq!(f.program(100, &[3]), Err(FlashError::PowerCut));
+        assert_eq!(f.read()[0], 1, "no erase after the cut");
+        f.restore_power();
+        assert!(!f.power().is_cut());
+        f.program(100, &[3]).unwrap();
+    }
+
+    #[test]
+    fn the_file_mirrors_every_write_and_is_checked_on_open() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("flash.bin");
+        let mut f = SimFlash::open(&path, 2 * ERASE_SIZE).unwrap();
+        f.program(ERASE_SIZE + 3, b"abc").unwrap();
+        // Without a flush or a drop, the file already has it (a kill -9 keeps it).
+        assert_eq!(
+            &std::fs::read(&path).unwrap()[ERASE_SIZE + 3..ERASE_SIZE + 6],
+            b"abc"
+        );
+        drop(f);
+        let f = SimFlash::open(&path, 2 * ERASE_SIZE).unwrap();
+        assert_eq!(&f.read()[ERASE_SIZE + 3..ERASE_SIZE + 6], b"abc");
+        let e = SimFlash::open(&path, ERASE_SIZE)
+            .err()
+            .expect("another size is refused");
+        let msg = e.to_string();
+        assert!(msg.contains("flash.bin") && msg.contains("8192"), "{msg}");
+        let dir_as_file = SimFlash::open(dir.path(), ERASE_SIZE).err().unwrap();
+        assert!(dir_as_file
+            .to_string()
+            .contains(&dir.path().display().to_string()));
+    }
+}

@@ -173,3 +173,39 @@ fn a_power_cut_after_n_writes_then_a_restart_leaves_the_old_or_the_new_table() {
         "every cut before the header write keeps the old table"
     );
 }
+
+#[test]
+fn through_dropped_and_flipped_bytes_every_reply_that_arrives_is_right() {
+    let sim = start_hil_sim(&[
+        "--drop-prob",
+        "0.02",
+        "--flip-prob",
+        "0.02",
+        "--fault-seed",
+        "11",
+    ]);
+    let mut client = FrameClient::new(open_serial(&sim.endpoints().serial));
+    let hello = Request::Hello(Hello {
+        protocol_version: PROTOCOL_VERSION,
+    });
+    for _ in 0..40 {
+        client.send(&hello).unwrap();
+        std::thread::sleep(Duration::from_millis(2));
+    }
+    let replies = client.collect(Duration::from_secs(1)).unwrap();
+    let good = replies
+        .iter()
+        .filter(|(_, r)| matches!(r, Response::Hello(h) if h.capacities.max_models == 64))
+        .count();
+    for (_, r) in &replies {
+        assert!(
+            matches!(r, Response::Hello(_) | Response::Error(WireError::BadFrame)),
+            "a damaged exchange gave {r:?}"
+        );
+    }
+    assert!(
+        (5..40).contains(&good),
+        "{good} of 40 hellos answered intact"
+    );
+    assert_eq!(sim.terminate().unwrap().code(), Some(0));
+}
