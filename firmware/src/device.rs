@@ -32,6 +32,16 @@ pub struct Device<F: Flash, P: Pwm, C: Clock> {
     clock: C,
     demo: Option<Demo>,
     last_rx_us: u64,
+    replies: ReplyCache,
+}
+
+/// The last request's identity (tag and CRC) and its reply, so that a host's retry of a request whose
+/// reply was lost gets the same reply again instead of running the command twice.
+struct ReplyCache {
+    key: Option<(u8, u32)>,
+    /// `None`: the request had no reply (a streamed frame).
+    len: Option<usize>,
+    buf: [u8; MAX_PACKET],
 }
 
 impl<F: Flash, P: Pwm, C: Clock> Device<F, P, C> {
@@ -52,6 +62,11 @@ impl<F: Flash, P: Pwm, C: Clock> Device<F, P, C> {
             clock,
             demo: None,
             last_rx_us: 0,
+            replies: ReplyCache {
+                key: None,
+                len: None,
+                buf: [0; MAX_PACKET],
+            },
         };
         device.last_rx_us = device.clock.now_us();
         device.tick();
@@ -141,9 +156,32 @@ impl<F: Flash, P: Pwm, C: Clock> Device<F, P, C> {
         let response = match check_packet(packet, Direction::Request) {
             Ok((header, body)) => match postcard_request(body) {
                 Some(req) => {
-                    return self
+                    // A checked packet ends in its CRC: with the tag it identifies a retry.
+                    let n = packet.len();
+                    let crc = u32::from_le_bytes([
+                        packet[n - 4],
+                        packet[n - 3],
+                        packet[n - 2],
+                        packet[n - 1],
+                    ]);
+                    let key = Some((header.tag, crc));
+                    if self.replies.key == key {
+                        self.last_rx_us = self.clock.now_us();
+                        return self.replies.len.and_then(|len| {
+                            let reply = out.get_mut(..len)?;
+                            reply.copy_from_slice(&self.replies.buf[..len]);
+                            Some(len)
+                        });
+                    }
+                    let len = self
                         .handle(req)
                         .and_then(|r| encode_packet(Header::response(header.tag), &r, out).ok());
+                    self.replies.key = key;
+                    self.replies.len = len.filter(|&l| l <= MAX_PACKET);
+                    if let Some(l) = self.replies.len {
+                        self.replies.buf[..l].copy_from_slice(&out[..l]);
+                    }
+                    return len;
                 }
                 None => Response::Error(WireError::BadFrame),
             },

@@ -425,3 +425,65 @@ fn the_watchdog_rests_the_strings_when_the_host_falls_silent() {
     assert_eq!(dev.player().pulses(), [1500; 8]);
     assert_eq!(dev.player().state(), PlayerState::Idle);
 }
+
+/// A host that lost a reply sends the same packet again (same tag, same CRC): the device answers from its
+/// reply cache and does not run the command twice.
+#[test]
+fn a_retried_request_is_answered_again_but_not_run_twice() {
+    let mut mem = vec![0xFF; SMALL.end()];
+    let mut dev = device(&mut mem, SMALL);
+    let mut out = [0u8; MAX_PACKET];
+    let table = table_of(&hmms());
+    let reqs = table_chunks(TableKind::Models, &table);
+    let mut replies = Vec::new();
+    for (i, r) in reqs.iter().enumerate() {
+        let p = request_packet(10 + i as u8, r).unwrap();
+        // Every request twice: the second is a retry.
+        let a = dev.handle_packet(&p, &mut out).map(|n| out[..n].to_vec());
+        let b = dev.handle_packet(&p, &mut out).map(|n| out[..n].to_vec());
+        assert_eq!(a, b, "request {i}: a retry gets the same reply");
+        replies.push(a);
+    }
+    for r in &replies {
+        let (_, resp) = host::decode_response(r.as_ref().unwrap()).unwrap();
+        assert!(
+            matches!(resp, Response::Ok | Response::Received { .. }),
+            "{resp:?}"
+        );
+    }
+    // Frames retried are counted once.
+    let begin = request_packet(
+        1,
+        &Request::DemoBegin(DemoBegin {
+            dim: 2,
+            report_every: 0,
+        }),
+    )
+    .unwrap();
+    dev.handle_packet(&begin, &mut out).unwrap();
+    for t in 0..5u8 {
+        let f = request_packet(
+            100 + t,
+            &Request::Frame(FeatureFrame {
+                values: heapless::Vec::from_slice(&[0.5, -0.25]).unwrap(),
+            }),
+        )
+        .unwrap();
+        assert!(dev.handle_packet(&f, &mut out).is_none());
+        assert!(dev.handle_packet(&f, &mut out).is_none());
+    }
+    let end = request_packet(2, &Request::DemoEnd).unwrap();
+    let n = dev.handle_packet(&end, &mut out).unwrap();
+    match host::decode_response(&out[..n]).unwrap().1 {
+        Response::Ranking(r) => assert_eq!(r.frames, 5),
+        other => panic!("{other:?}"),
+    }
+    // The same command with a new tag runs again.
+    let n = dev
+        .handle_packet(&request_packet(3, &Request::DemoEnd).unwrap(), &mut out)
+        .unwrap();
+    assert!(matches!(
+        host::decode_response(&out[..n]).unwrap().1,
+        Response::Error(WireError::Unexpected)
+    ));
+}
