@@ -34,6 +34,10 @@ pub struct Args {
     /// deleted at exit.
     #[arg(long, value_name = "FILE")]
     pub flash: Option<PathBuf>,
+    /// Append every change of a servo pulse width to FILE, one `t_us channel pulse_us` line each (the
+    /// device's clock, from boot).
+    #[arg(long, value_name = "FILE")]
+    pub pwm_log: Option<PathBuf>,
     /// CAN identifier of frames host -> device.
     #[arg(long, value_name = "ID", value_parser = parse_id, default_value_t = DEFAULT_HOST_TO_DEVICE_ID)]
     pub can_rx_id: u32,
@@ -109,6 +113,7 @@ impl Args {
                 ..SimConfig::default()
             },
             serial_link: self.serial.clone(),
+            pwm_log: self.pwm_log.clone(),
             can_link: self.can.clone(),
             can_ids: CanIds {
                 host_to_device: self.can_rx_id,

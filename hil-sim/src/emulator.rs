@@ -14,8 +14,12 @@ use crate::device::{lock, BootError, FlashBacking, SharedDevice, SimConfig, SimD
 use crate::faults::FaultConfig;
 use crate::flash::FlashFileError;
 use crate::pty::{Pty, PtyError};
+use crate::pwm::PwmLogWriter;
 use crate::ready::Endpoints;
 use crate::serial::SerialRunner;
+
+/// How often the PWM log file is appended to.
+pub const PWM_LOG_PERIOD: std::time::Duration = std::time::Duration::from_millis(50);
 
 /// What to start.
 #[derive(Debug, Clone, Default)]
@@ -30,6 +34,8 @@ pub struct EmulatorConfig {
     pub can_ids: CanIds,
     /// Faults on the serial link.
     pub serial_faults: FaultConfig,
+    /// Append every PWM change to this file (`t_us channel pulse_us` lines).
+    pub pwm_log: Option<PathBuf>,
 }
 
 /// Why the emulator could not start.
@@ -44,6 +50,14 @@ pub enum StartError {
     /// The temporary flash file could not be made.
     #[error("temporary flash file: {0}")]
     TempFlash(io::Error),
+    /// The PWM log file could not be created.
+    #[error("PWM log {path}: {source}")]
+    PwmLog {
+        /// The file.
+        path: PathBuf,
+        /// What failed.
+        source: io::Error,
+    },
     /// A link thread could not be started.
     #[error("starting the {0} link thread: {1}")]
     Thread(&'static str, io::Error),
@@ -98,7 +112,31 @@ impl Emulator {
         emulator.spawn("can", can, move |dev, io, stop| {
             adapter.serve(dev, io, stop)
         })?;
+        if let Some(path) = &config.pwm_log {
+            emulator.log_pwm(path)?;
+        }
         Ok(emulator)
+    }
+
+    fn log_pwm(&mut self, path: &std::path::Path) -> Result<(), StartError> {
+        let pwm = lock(&self.device).pwm().clone();
+        let mut writer = PwmLogWriter::create(pwm, path).map_err(|source| StartError::PwmLog {
+            path: path.to_owned(),
+            source,
+        })?;
+        let stop = self.stop.clone();
+        let handle = std::thread::Builder::new()
+            .name("hil-sim-pwm-log".into())
+            .spawn(move || {
+                while !stop.load(Ordering::SeqCst) {
+                    std::thread::sleep(PWM_LOG_PERIOD);
+                    writer.drain()?;
+                }
+                writer.drain()
+            })
+            .map_err(|e| StartError::Thread("pwm-log", e))?;
+        self.threads.push(("pwm-log", handle));
+        Ok(())
     }
 
     fn spawn(

@@ -1,6 +1,9 @@
 //! The emulated servo outputs: every change of a channel's pulse width, with its time.
 
 use std::collections::VecDeque;
+use std::fs::File;
+use std::io::{self, BufWriter, Write};
+use std::path::Path;
 use std::sync::{Arc, Mutex, MutexGuard};
 
 use marionette_firmware::{Clock, Pwm, CHANNELS};
@@ -28,6 +31,17 @@ pub struct PwmLog {
     pub current: [u16; CHANNELS],
     /// Changes, oldest first, at most [`PWM_LOG_CAPACITY`].
     pub events: VecDeque<PwmEvent>,
+    /// Changes recorded since boot (the newest event is number `total - 1`).
+    pub total: u64,
+}
+
+impl PwmLog {
+    /// The events numbered `from` and later that are still kept, and the number to ask for next time.
+    pub fn since(&self, from: u64) -> (Vec<PwmEvent>, u64) {
+        let first = self.total - self.events.len() as u64;
+        let skip = from.saturating_sub(first) as usize;
+        (self.events.iter().skip(skip).copied().collect(), self.total)
+    }
 }
 
 /// PWM outputs that record into a shared [`PwmLog`]; clones share the log.
@@ -72,5 +86,56 @@ impl Pwm for RecordingPwm {
             channel: channel as u8,
             pulse_us,
         });
+        log.total += 1;
+    }
+}
+
+/// Appends PWM changes to a text file, one `t_us channel pulse_us` line each, as they happen.
+pub struct PwmLogWriter {
+    pwm: RecordingPwm,
+    out: BufWriter<File>,
+    next: u64,
+}
+
+impl PwmLogWriter {
+    /// Creates (truncates) `path` for the changes of `pwm`.
+    pub fn create(pwm: RecordingPwm, path: &Path) -> io::Result<Self> {
+        let mut out = BufWriter::new(File::create(path)?);
+        writeln!(out, "# t_us channel pulse_us")?;
+        Ok(Self { pwm, out, next: 0 })
+    }
+
+    /// Writes the changes since the last call and flushes.
+    pub fn drain(&mut self) -> io::Result<()> {
+        let (events, next) = self.pwm.log().since(self.next);
+        self.next = next;
+        for e in events {
+            writeln!(self.out, "{} {} {}", e.t_us, e.channel, e.pulse_us)?;
+        }
+        self.out.flush()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn only_changes_are_logged_with_the_clock_and_since_skips_what_was_read() {
+        let clock = SimClock::manual();
+        let mut pwm = RecordingPwm::new(clock.clone());
+        pwm.set_pulse_us(0, 1500);
+        clock.advance(20_000);
+        pwm.set_pulse_us(0, 1500);
+        pwm.set_pulse_us(1, 1600);
+        pwm.set_pulse_us(99, 1600);
+        let log = pwm.log();
+        let times: Vec<(u64, u8)> = log.events.iter().map(|e| (e.t_us, e.channel)).collect();
+        assert_eq!(times, [(0, 0), (20_000, 1)]);
+        let (all, next) = log.since(0);
+        assert_eq!((all.len(), next), (2, 2));
+        let (rest, next) = log.since(1);
+        assert_eq!((rest[0].pulse_us, next), (1600, 2));
+        assert!(log.since(2).0.is_empty());
     }
 }

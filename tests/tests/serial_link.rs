@@ -209,3 +209,59 @@ fn through_dropped_and_flipped_bytes_every_reply_that_arrives_is_right() {
     );
     assert_eq!(sim.terminate().unwrap().code(), Some(0));
 }
+
+#[test]
+fn playback_shows_up_in_the_pwm_log_within_the_servo_limits() {
+    use marionette_protocol::table::{motor_table, ProgramSpec};
+    let dir = tempfile::tempdir().unwrap();
+    let log = dir.path().join("pwm.txt");
+    let sim = start_hil_sim(&[OsStr::new("--pwm-log"), log.as_os_str()]);
+    let mut client = FrameClient::new(open_serial(&sim.endpoints().serial));
+    let keyframes = [[1500u16; 8], [2400; 8], [600; 8]];
+    let table = motor_table(&[ProgramSpec {
+        concept_id: 2,
+        frame_rate_hz: 10,
+        keyframes: &keyframes,
+    }])
+    .unwrap();
+    client.upload(TableKind::Motor, &table).unwrap();
+    let play = Request::Play(Play { concept_id: 2 });
+    assert_eq!(client.request(&play).unwrap(), Response::Ok);
+    std::thread::sleep(Duration::from_millis(300));
+    drop(client);
+    assert_eq!(sim.terminate().unwrap().code(), Some(0));
+
+    let text = std::fs::read_to_string(&log).unwrap();
+    let events: Vec<[u64; 3]> = text
+        .lines()
+        .filter(|l| !l.starts_with('#'))
+        .map(|l| {
+            let v: Vec<u64> = l.split(' ').map(|x| x.parse().unwrap()).collect();
+            [v[0], v[1], v[2]]
+        })
+        .collect();
+    assert!(
+        events.len() > 8 * 5,
+        "{} changes logged:\n{text}",
+        events.len()
+    );
+    assert!(
+        events.windows(2).all(|w| w[0][0] <= w[1][0]),
+        "time-ordered"
+    );
+    assert!(
+        events
+            .iter()
+            .all(|e| e[1] < 8 && (1000..=2000).contains(&e[2])),
+        "{text}"
+    );
+    let ch3: Vec<u64> = events.iter().filter(|e| e[1] == 3).map(|e| e[2]).collect();
+    assert!(
+        ch3.windows(2).all(|w| w[0].abs_diff(w[1]) <= 20),
+        "slew-limited: {ch3:?}"
+    );
+    assert!(
+        ch3.iter().any(|&p| p > 1500),
+        "channel 3 moved towards the keyframe"
+    );
+}
