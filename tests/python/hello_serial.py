@@ -63,12 +63,20 @@ def main():
     frame = cobs.encode(hello) + b"\x00"
     check("hello frame", frame, g["HELLO_FRAME"])
 
+    # A host that speaks version 2 inside a version-1 packet (tag 7) must get a clear version error.
+    stale = cobs.encode(packet(REQUEST, 7, bytes([0x00, 0x02]))) + b"\x00"
+
     with serial.Serial(args.port, 115200, timeout=0.1) as port:
         port.reset_input_buffer()
         port.write(frame)
         port.flush()
         reply_frame = read_frame(port, args.timeout)
+        port.write(stale)
+        port.flush()
+        mismatch_frame = read_frame(port, args.timeout)
     check("reply frame", reply_frame, g["REPLY_FRAME"])
+    if "MISMATCH_FRAME" in g:
+        check("version-mismatch reply frame", mismatch_frame, g["MISMATCH_FRAME"])
 
     reply = cobs.decode(reply_frame[:-1])
     content, crc = reply[:-4], struct.unpack("<I", reply[-4:])[0]
