@@ -2,6 +2,7 @@
 //! (the per-model step is in [`crate::forward`]), ranked at the end of a demonstration.
 
 use marionette_protocol::table::{ModelTable, MAX_MODELS};
+use marionette_protocol::ModelKind;
 use marionette_protocol::{Ranking, Score, MAX_NAME};
 
 pub use crate::forward::{forward_step, score_sequence, Forward, MIN_SCALE};
@@ -120,9 +121,11 @@ impl Scorer {
         })
     }
 
-    /// The leading model so far and its concept's name (ties: lower model id).
+    /// What the device recognises so far, by the paper's recall rule: the most likely LTM prototype names
+    /// the concept, and WM exemplars only when no prototype is loaded (ties: lower model id).
     pub fn best<'t>(&self, table: &ModelTable<'t>) -> Option<(Score, &'t str)> {
         let mut best: Option<(Score, &'t str)> = None;
+        let mut best_proto: Option<(Score, &'t str)> = None;
         for i in 0..self.count {
             let (Some(s), Some(m)) = (self.score(table, i), table.model(i)) else {
                 continue;
@@ -130,8 +133,11 @@ impl Scorer {
             if best.is_none_or(|(b, _)| before(&s, &b)) {
                 best = Some((s, m.name()));
             }
+            if s.kind == ModelKind::Prototype && best_proto.is_none_or(|(b, _)| before(&s, &b)) {
+                best_proto = Some((s, m.name()));
+            }
         }
-        best
+        best_proto.or(best)
     }
 
     /// Every model, best first.

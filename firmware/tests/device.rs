@@ -158,9 +158,13 @@ fn upload_score_and_play_over_the_serial_port() {
     );
     assert_eq!(ranking.scores[0].log_likelihood, want);
     assert_eq!(ranking.scores.len(), 6);
-    assert!(
-        matches!(&replies[3], Response::Guess(g) if g.frames == 30 && g.score == ranking.scores[0])
-    );
+    // The guess follows the recall rule: the best LTM prototype, exemplars only when there is none.
+    let recognised = ranking
+        .scores
+        .iter()
+        .find(|s| s.kind == ModelKind::Prototype)
+        .unwrap_or(&ranking.scores[0]);
+    assert!(matches!(&replies[3], Response::Guess(g) if g.frames == 30 && g.score == *recognised));
 
     assert_eq!(
         exchange(
@@ -486,4 +490,59 @@ fn a_retried_request_is_answered_again_but_not_run_twice() {
         host::decode_response(&out[..n]).unwrap().1,
         Response::Error(WireError::Unexpected)
     ));
+}
+
+#[test]
+fn the_device_recognises_by_the_best_prototype_before_any_exemplar() {
+    let mut mem = vec![0xFF; SMALL.end()];
+    let mut dev = device(&mut mem, SMALL);
+    let mut port = SerialPort::default();
+    // table_of makes even ids prototypes and odd ids exemplars; the prototypes are moved away from the data
+    // so that exemplars lead the ranking.
+    let mut models = hmms();
+    for m in models.iter_mut().step_by(2) {
+        m.means.iter_mut().for_each(|v| *v += 8.0);
+    }
+    let table = table_of(&models);
+    exchange(
+        &mut dev,
+        &mut port,
+        &table_chunks(TableKind::Models, &table),
+    );
+    let t = ModelTable::parse(&table).unwrap();
+    let mut rng = Rng(5);
+    let mut exemplar_led = 0;
+    for _ in 0..20 {
+        let mut reqs = vec![Request::DemoBegin(DemoBegin {
+            dim: 2,
+            report_every: 0,
+        })];
+        for _ in 0..25 {
+            let f = [rng.normal() as f32 * 2.0, rng.normal() as f32 * 2.0];
+            reqs.push(Request::Frame(FeatureFrame {
+                values: heapless::Vec::from_slice(&f).unwrap(),
+            }));
+        }
+        reqs.push(Request::DemoEnd);
+        let replies = exchange(&mut dev, &mut port, &reqs);
+        let Response::Ranking(r) = replies.last().unwrap() else {
+            panic!("{replies:?}")
+        };
+        let best_proto = r
+            .scores
+            .iter()
+            .find(|s| s.kind == ModelKind::Prototype)
+            .unwrap();
+        let name = t
+            .models()
+            .find(|m| m.id == best_proto.model_id)
+            .unwrap()
+            .name();
+        assert_eq!(r.best_name.as_str(), name);
+        exemplar_led += usize::from(r.scores[0].kind == ModelKind::Exemplar);
+    }
+    assert!(
+        exemplar_led > 0,
+        "some demo should be led by an exemplar, to test the rule"
+    );
 }
