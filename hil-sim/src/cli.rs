@@ -7,7 +7,7 @@ use std::time::Duration;
 
 use anyhow::Context;
 use clap::Parser;
-use marionette_protocol::can::{CanIds, DEFAULT_DEVICE_TO_HOST_ID, DEFAULT_HOST_TO_DEVICE_ID};
+use marionette_protocol::can::CanIds;
 use nix::sys::signal::{SigSet, Signal};
 
 use crate::device::{FlashBacking, SimConfig};
@@ -39,10 +39,10 @@ pub struct Args {
     #[arg(long, value_name = "FILE")]
     pub pwm_log: Option<PathBuf>,
     /// CAN identifier of frames host -> device.
-    #[arg(long, value_name = "ID", value_parser = parse_id, default_value_t = DEFAULT_HOST_TO_DEVICE_ID)]
+    #[arg(long, value_name = "ID", value_parser = parse_id, default_value = "0x6A0")]
     pub can_rx_id: u32,
     /// CAN identifier of frames device -> host.
-    #[arg(long, value_name = "ID", value_parser = parse_id, default_value_t = DEFAULT_DEVICE_TO_HOST_ID)]
+    #[arg(long, value_name = "ID", value_parser = parse_id, default_value = "0x6A8")]
     pub can_tx_id: u32,
     /// Use 29-bit CAN identifiers.
     #[arg(long)]
@@ -187,4 +187,33 @@ fn watch_power(emulator: &Emulator) {
         let _ = out.flush();
         return;
     });
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use marionette_protocol::can::{DEFAULT_DEVICE_TO_HOST_ID, DEFAULT_HOST_TO_DEVICE_ID};
+
+    #[test]
+    fn the_default_can_ids_are_the_protocol_crates() {
+        let config = Args::parse_from(["hil-sim"]).config().unwrap();
+        assert_eq!(config.can_ids, CanIds::default());
+        assert_eq!(
+            (config.can_ids.host_to_device, config.can_ids.device_to_host),
+            (DEFAULT_HOST_TO_DEVICE_ID, DEFAULT_DEVICE_TO_HOST_ID)
+        );
+        assert!(config.serial_faults.is_clean());
+    }
+
+    #[test]
+    fn a_29_bit_id_needs_can_extended() {
+        let args = Args::parse_from(["hil-sim", "--can-rx-id", "0x18DA00F1"]);
+        let e = args.config().unwrap_err().to_string();
+        assert!(
+            e.contains("0x18da00f1") && e.contains("--can-extended"),
+            "{e}"
+        );
+        let args = Args::parse_from(["hil-sim", "--can-rx-id", "0x18DA00F1", "--can-extended"]);
+        assert!(args.config().unwrap().can_ids.extended);
+    }
 }
