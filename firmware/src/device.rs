@@ -155,6 +155,14 @@ impl<F: Flash, P: Pwm, C: Clock> Device<F, P, C> {
         let tag = packet.get(3).copied().unwrap_or(0);
         let response = match check_packet(packet, Direction::Request) {
             Ok((header, body)) => match postcard_request(body) {
+                // Streamed frames get no reply and are never retried one by one (the host checks the
+                // ranking's frame count); identical consecutive frames under one tag are normal.
+                Some(req @ Request::Frame(_)) => {
+                    self.replies.key = None;
+                    return self
+                        .handle(req)
+                        .and_then(|r| encode_packet(Header::response(header.tag), &r, out).ok());
+                }
                 Some(req) => {
                     // A checked packet ends in its CRC: with the tag it identifies a retry.
                     let n = packet.len();

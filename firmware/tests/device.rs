@@ -455,7 +455,7 @@ fn a_retried_request_is_answered_again_but_not_run_twice() {
             "{resp:?}"
         );
     }
-    // Frames retried are counted once.
+    // Frames are never deduplicated: a constant stroke sends identical frames, possibly under one tag.
     let begin = request_packet(
         1,
         &Request::DemoBegin(DemoBegin {
@@ -476,10 +476,20 @@ fn a_retried_request_is_answered_again_but_not_run_twice() {
         assert!(dev.handle_packet(&f, &mut out).is_none());
         assert!(dev.handle_packet(&f, &mut out).is_none());
     }
+    let same = request_packet(
+        7,
+        &Request::Frame(FeatureFrame {
+            values: heapless::Vec::from_slice(&[1.0, 1.0]).unwrap(),
+        }),
+    )
+    .unwrap();
+    for _ in 0..3 {
+        assert!(dev.handle_packet(&same, &mut out).is_none());
+    }
     let end = request_packet(2, &Request::DemoEnd).unwrap();
     let n = dev.handle_packet(&end, &mut out).unwrap();
     match host::decode_response(&out[..n]).unwrap().1 {
-        Response::Ranking(r) => assert_eq!(r.frames, 5),
+        Response::Ranking(r) => assert_eq!(r.frames, 13),
         other => panic!("{other:?}"),
     }
     // The same command with a new tag runs again.

@@ -86,11 +86,13 @@ fn streaming_ranking_matches_the_reference_ranking() {
             hmms[s.model_id as usize].reference_log_likelihood(&x)
         ));
     }
-    assert_eq!(ranking.best_name, common::NAMES[want[0].0 % 6]);
+    // What the device recognises: the best prototype (table_of makes even ids prototypes).
+    let proto = want.iter().find(|w| w.0 % 2 == 0).unwrap().0;
+    assert_eq!(ranking.best_name, common::NAMES[proto % 6]);
     let (best, name) = scorer.best(&table).unwrap();
     assert_eq!(
         (best.model_id, name),
-        (want[0].0 as u16, common::NAMES[want[0].0 % 6])
+        (proto as u16, common::NAMES[proto % 6])
     );
 }
 
