@@ -271,7 +271,9 @@ fn delayed_bytes_arrive_late_and_intact() {
 #[test]
 fn hello_over_slcan_is_the_golden_packet() {
     let ids = CanIds::default();
-    let (_sim, port) = InProcessSim::slcan(&SimConfig::default(), ids).unwrap();
+    let (_sim, mut port) = InProcessSim::slcan(&SimConfig::default(), ids).unwrap();
+    // Short reads: the host polls for lines with its own deadlines.
+    port.set_timeout(Duration::from_millis(1));
     let mut host = SlcanHost::new(port, ids);
     let t = Duration::from_secs(2);
     // A frame before the channel is open is refused.
@@ -289,7 +291,9 @@ fn hello_over_slcan_is_the_golden_packet() {
 #[test]
 fn slcan_uploads_a_table_in_several_iso_tp_messages() {
     let ids = CanIds::default();
-    let (_sim, port) = InProcessSim::slcan(&SimConfig::default(), ids).unwrap();
+    let (_sim, mut port) = InProcessSim::slcan(&SimConfig::default(), ids).unwrap();
+    // Short reads: the host polls for lines with its own deadlines.
+    port.set_timeout(Duration::from_millis(1));
     let mut host = SlcanHost::new(port, ids);
     host.send_line(b"O");
     host.next_line(Duration::from_secs(1));
@@ -370,4 +374,57 @@ fn playback_is_recorded_on_the_pwm_outputs_with_device_timestamps() {
         "slew limit: {ch0:?}"
     );
     assert_eq!(log.current[0], *ch0.last().unwrap());
+}
+
+#[test]
+fn a_long_reply_over_slcan_waits_for_flow_control_between_blocks() {
+    let ids = CanIds::default();
+    let (_sim, mut port) = InProcessSim::slcan(&SimConfig::default(), ids).unwrap();
+    // Short reads: the host polls for lines with its own deadlines.
+    port.set_timeout(Duration::from_millis(1));
+    let mut host = SlcanHost::new(port, ids);
+    host.send_line(b"O");
+    host.next_line(Duration::from_secs(1));
+    let t = Duration::from_secs(3);
+    let table = fixture_model_table(30, 2, 0.0);
+    let mut requests = table_chunks(TableKind::Models, &table);
+    requests.push(Request::DemoBegin(DemoBegin {
+        dim: 2,
+        report_every: 0,
+    }));
+    for (tag, request) in requests.iter().enumerate() {
+        let packet = host::request_packet(tag as u8, request).unwrap();
+        let reply = host.exchange(&packet, t).expect("a reply");
+        let r = host::decode_response(&reply).unwrap().1;
+        assert!(
+            matches!(r, Response::Ok | Response::Received { .. }),
+            "{r:?}"
+        );
+    }
+    for _ in 0..5 {
+        let values = heapless::Vec::from_slice(&[7.0, 7.5]).unwrap();
+        let frame = Request::Frame(FeatureFrame { values });
+        let packet = host::request_packet(50, &frame).unwrap();
+        host.send_message(&packet, Instant::now() + t).unwrap();
+    }
+    let packet = host::request_packet(51, &Request::DemoEnd).unwrap();
+    let reply = host
+        .exchange_in_blocks(&packet, 2, t)
+        .expect("the whole ranking");
+    assert!(
+        reply.len() > 200,
+        "a multi-block reply: {} bytes",
+        reply.len()
+    );
+    match host::decode_response(&reply).unwrap() {
+        (h, Response::Ranking(r)) => {
+            assert_eq!((h.tag, r.frames, r.scores.len()), (51, 5, 30));
+            assert_eq!(r.best_name.as_str(), "concept6");
+        }
+        other => panic!("expected a ranking, got {other:?}"),
+    }
+    assert!(
+        !host.ran_ahead,
+        "the controller waits for flow control every 2 frames"
+    );
 }

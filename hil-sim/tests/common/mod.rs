@@ -32,6 +32,8 @@ pub struct SlcanHost<P: Read + Write> {
     lines: LineReader<64>,
     /// Every line the adapter sent, for assertions.
     pub seen: Vec<Vec<u8>>,
+    /// The controller sent frames before the host's flow control, in the last reply.
+    pub ran_ahead: bool,
 }
 
 impl<P: Read + Write> SlcanHost<P> {
@@ -41,6 +43,7 @@ impl<P: Read + Write> SlcanHost<P> {
             ids,
             lines: LineReader::new(),
             seen: Vec::new(),
+            ran_ahead: false,
         }
     }
 
@@ -89,7 +92,11 @@ impl<P: Read + Write> SlcanHost<P> {
 
     /// Sends `packet` as one ISO-TP message and returns the reply message, if one comes in `timeout`.
     pub fn exchange(&mut self, packet: &[u8], timeout: Duration) -> Option<Vec<u8>> {
-        let deadline = Instant::now() + timeout;
+        self.exchange_in_blocks(packet, 0, timeout)
+    }
+
+    /// Sends `packet` as one ISO-TP message; `None` when the controller's flow control does not come.
+    pub fn send_message(&mut self, packet: &[u8], deadline: Instant) -> Option<()> {
         let cfg = IsoTpConfig::new(self.ids.host_to_device, self.ids.extended);
         let mut tx = IsoTpSender::new(cfg, packet).unwrap();
         while !tx.is_done() {
@@ -101,12 +108,45 @@ impl<P: Read + Write> SlcanHost<P> {
                 }
             }
         }
+        Some(())
+    }
+
+    /// [`SlcanHost::exchange`], asking the controller for flow control every `block_size` frames.
+    pub fn exchange_in_blocks(
+        &mut self,
+        packet: &[u8],
+        block_size: u8,
+        timeout: Duration,
+    ) -> Option<Vec<u8>> {
+        let deadline = Instant::now() + timeout;
+        self.send_message(packet, deadline)?;
+        let cfg = IsoTpConfig {
+            block_size,
+            ..IsoTpConfig::new(self.ids.host_to_device, self.ids.extended)
+        };
         let mut rx = IsoTpReceiver::<4095>::new(cfg);
+        let mut ahead = std::collections::VecDeque::new();
+        self.ran_ahead = false;
         loop {
-            let f = self.next_frame(deadline)?;
+            let f = match ahead.pop_front() {
+                Some(f) => f,
+                None => self.next_frame(deadline)?,
+            };
             match rx.on_frame(f.payload()) {
                 RxEvent::Complete(p) => return Some(p.to_vec()),
-                RxEvent::FlowControl(fc) => self.send_frame(&fc),
+                RxEvent::FlowControl(fc) => {
+                    // A sender that ignores flow control would have sent more frames by now.
+                    std::thread::sleep(Duration::from_millis(5));
+                    while let Some(line) = self.next_line(Duration::from_millis(1)) {
+                        if let Ok(f) = slcan::parse_frame(&line) {
+                            if f.id == self.ids.device_to_host {
+                                self.ran_ahead = true;
+                                ahead.push_back(f);
+                            }
+                        }
+                    }
+                    self.send_frame(&fc)
+                }
                 RxEvent::Pending => {}
                 RxEvent::Failed(e, _) => panic!("ISO-TP reply failed: {e}"),
             }
