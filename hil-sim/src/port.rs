@@ -6,6 +6,10 @@ use std::io;
 use std::sync::{Arc, Condvar, Mutex};
 use std::time::{Duration, Instant};
 
+/// How long a std `Read` on a [`MemoryPort`] waits for the first byte unless told otherwise: short, as
+/// tests set their serial ports, so that callers poll with their own deadlines.
+pub const DEFAULT_READ_TIMEOUT: Duration = Duration::from_millis(50);
+
 /// One end of a byte link, as the emulator's link threads use it.
 pub trait BytePort: Send {
     /// Waits up to `timeout` for bytes and reads what is there; `Ok(0)` when none came.
@@ -40,7 +44,7 @@ pub fn duplex() -> (MemoryPort, MemoryPort) {
     let end = |rx: &Arc<Pipe>, tx: &Arc<Pipe>| MemoryPort {
         rx: rx.clone(),
         tx: tx.clone(),
-        timeout: Duration::from_secs(1),
+        timeout: DEFAULT_READ_TIMEOUT,
     };
     (end(&a, &b), end(&b, &a))
 }

@@ -37,9 +37,11 @@ fn hello_over_the_memory_link_is_the_golden_vector() {
     let want = golden("REPLY_FRAME");
     let mut got = Vec::new();
     let mut buf = [0u8; 64];
-    while got.len() < want.len() {
-        let n = port.read(&mut buf).expect("a reply within the timeout");
-        got.extend_from_slice(&buf[..n]);
+    let deadline = Instant::now() + Duration::from_secs(5);
+    while got.len() < want.len() && Instant::now() < deadline {
+        if let Ok(n) = port.read(&mut buf) {
+            got.extend_from_slice(&buf[..n]);
+        }
     }
     assert_eq!(got, want);
 }
