@@ -197,7 +197,6 @@ fn a_device_without_power_falls_silent() {
     };
     let (sim, port) = InProcessSim::serial(&config, FaultConfig::default()).unwrap();
     let mut client = FrameClient::new(port);
-    client.timeout = Duration::from_millis(300);
     let table = fixture_model_table(3, 5, 0.0);
     let requests = table_chunks(TableKind::Models, &table);
     // Begin erases (not a program), chunk 1 is program 1, chunk 2 loses power.
@@ -209,6 +208,8 @@ fn a_device_without_power_falls_silent() {
         client.request(&requests[1]).unwrap(),
         Response::Received { .. }
     ));
+    // Silence is all that is expected from here on: a short wait tells it.
+    client.timeout = Duration::from_millis(300);
     assert!(
         client.request(&requests[2]).is_err(),
         "no reply once power is cut"

@@ -135,19 +135,23 @@ fn a_power_cut_after_n_writes_then_a_restart_leaves_the_old_or_the_new_table() {
         std::fs::write(&flash, &image_with_old).unwrap();
         let cut = n.to_string();
         let (sim, mut client) = start_with_flash(&flash, &["--power-cut-after", &cut]);
-        client.timeout = Duration::from_millis(500);
-        let uploaded = client.upload(TableKind::Models, &new);
-        if n < writes {
+        // Request 0 erases (no program); request i >= 1 is program i, so request n + 1 loses power.
+        for (i, request) in table_chunks(TableKind::Models, &new).iter().enumerate() {
+            if i == n + 1 {
+                client.timeout = Duration::from_millis(500);
+                assert!(client.request(request).is_err(), "a reply after the cut");
+                assert!(
+                    sim.wait_for_line(POWER_CUT, Duration::from_secs(5)),
+                    "no power-cut event after {n} writes"
+                );
+                assert!(client.request(request).is_err(), "still silent");
+                break;
+            }
+            let reply = client.request(request).unwrap();
             assert!(
-                uploaded.is_err(),
-                "cut after {n} of {writes} writes, yet the upload finished"
+                matches!(reply, Response::Ok | Response::Received { .. }),
+                "{reply:?}"
             );
-            assert!(
-                sim.wait_for_line(POWER_CUT, Duration::from_secs(5)),
-                "no power-cut event"
-            );
-        } else {
-            uploaded.unwrap();
         }
         drop(client);
         assert_eq!(sim.terminate().unwrap().code(), Some(0));
