@@ -13,3 +13,4 @@ pub mod hmm;
 pub mod learner;
 pub mod link;
 pub mod tables;
+pub mod teach;

@@ -13,6 +13,7 @@ use marionette_host::data::{self, FeatureConfig};
 use marionette_host::eval::{self, EvalConfig};
 use marionette_host::hmm::{HmmConfig, Init, Topology};
 use marionette_host::learner::{LearnerConfig, LlMin};
+use marionette_host::teach;
 
 #[derive(Parser)]
 #[command(
@@ -31,6 +32,38 @@ enum Command {
     Eval(EvalArgs),
     /// Write the training and test demos of one fold, exactly as `eval` makes them.
     Split(SplitArgs),
+    /// Show the device's versions, capacities and active tables.
+    Info(teach::cli::InfoArgs),
+    /// Send a saved memory's models to the device (verified; on failure it keeps its previous tables).
+    Push(teach::cli::PushArgs),
+    /// Stop all motion at once.
+    Stop(teach::cli::StopArgs),
+    /// Teach the device demonstrations with a teacher who says yes or no (journaled; resumable).
+    Teach(TeachCmd),
+    /// Have the device recognise demonstrations on its own; report accuracy and confusion.
+    Recall(RecallCmd),
+    /// The main job: start hil-sim, teach it a fold of the bundled sample, recall the rest through it.
+    Demo(teach::demo::DemoArgs),
+}
+
+#[derive(Args)]
+struct TeachCmd {
+    #[command(flatten)]
+    session: teach::cli::TeachArgs,
+    #[command(flatten)]
+    learn: LearnArgs,
+}
+
+#[derive(Args)]
+struct RecallCmd {
+    #[command(flatten)]
+    recall: teach::cli::RecallArgs,
+    /// Resample demonstrations to this frame rate (Hz), as they were taught.
+    #[arg(long)]
+    resample_hz: Option<f64>,
+    /// Normalise each gesture's size, as they were taught.
+    #[arg(long)]
+    scale_to: Option<f64>,
 }
 
 #[derive(Clone, Copy, ValueEnum)]
@@ -299,6 +332,22 @@ fn main() -> ExitCode {
     let result = match cli.command {
         Command::Eval(a) => run_eval(a),
         Command::Split(a) => run_split(a),
+        Command::Info(a) => teach::cli::run_info(&a),
+        Command::Push(a) => teach::cli::run_push(&a),
+        Command::Stop(a) => teach::cli::run_stop(&a),
+        Command::Teach(a) => a
+            .learn
+            .configs()
+            .and_then(|(l, f)| teach::cli::run_teach(&a.session, &l, &f)),
+        Command::Recall(a) => {
+            let f = FeatureConfig {
+                resample_hz: a.resample_hz,
+                scale_to: a.scale_to,
+                ..FeatureConfig::default()
+            };
+            teach::cli::run_recall(&a.recall, &f)
+        }
+        Command::Demo(a) => teach::demo::run_demo(&a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -276,7 +276,14 @@ fn the_scaled_forward_pass_equals_the_log_domain_reference_on_every_pair() {
 #[test]
 fn a_lost_reply_is_retried_with_the_same_tag_and_the_command_runs_once() {
     let (l, _) = learned();
-    let mut c = Client::connect(InMemory::new(), ClientConfig { timeout: Duration::from_millis(1), tries: 3 }).unwrap();
+    let mut c = Client::connect(
+        InMemory::new(),
+        ClientConfig {
+            timeout: Duration::from_millis(1),
+            tries: 3,
+        },
+    )
+    .unwrap();
     let table = model_table_for(&l.memory, c.capacities()).unwrap();
     // Lose the replies to the table's begin and to its first chunk: both are sent again with their tags; had
     // the device written the chunk twice, the next chunk's offset would be refused.
@@ -285,10 +292,17 @@ fn a_lost_reply_is_retried_with_the_same_tag_and_the_command_runs_once() {
     c.upload(TableKind::Models, &table.bytes).unwrap();
     let sent = *c.transport_mut().sent.borrow() - before;
     let chunks = table.bytes.len().div_ceil(marionette_protocol::MAX_CHUNK);
-    assert_eq!(sent, chunks + 3 + 2, "begin, chunks, verify, activate, and two retries");
+    assert_eq!(
+        sent,
+        chunks + 3 + 2,
+        "begin, chunks, verify, activate, and two retries"
+    );
     assert!(c.table_status(TableKind::Models).unwrap().active.is_some());
     // A device that never answers is reported as silent, naming the link and the command.
     c.transport_mut().drop_next = usize::MAX;
     let e = c.stop().unwrap_err().to_string();
-    assert!(e.contains("in-memory device") && e.contains("no reply to Stop after 3 tries"), "{e}");
+    assert!(
+        e.contains("in-memory device") && e.contains("no reply to Stop after 3 tries"),
+        "{e}"
+    );
 }

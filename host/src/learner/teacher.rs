@@ -23,6 +23,9 @@ pub trait Teacher {
     fn judge(&mut self, concept: ConceptId) -> Judgment;
     /// The learner made a new concept from the current demonstration; returns a name for it.
     fn name_new_concept(&mut self, concept: ConceptId) -> String;
+    /// The session shows the teacher the demonstration it is about to teach (the learner never calls this:
+    /// it sees only features). A person made the demo and needs no telling; the oracle reads its `concept`.
+    fn shown(&mut self, _demo: &crate::data::Demo) {}
 }
 
 /// A teacher that knows each demo's meaning: it rewards when the guessed concept's meaning (the meaning
@@ -61,6 +64,10 @@ impl Teacher for OracleTeacher {
             (Some(now), Some(m)) if now == m => Judgment::Reward,
             _ => Judgment::Punish,
         }
+    }
+
+    fn shown(&mut self, demo: &crate::data::Demo) {
+        self.present(&demo.concept);
     }
 
     fn name_new_concept(&mut self, concept: ConceptId) -> String {
@@ -104,5 +111,9 @@ impl<T: Teacher> Teacher for NoisyTeacher<T> {
 
     fn name_new_concept(&mut self, concept: ConceptId) -> String {
         self.inner.name_new_concept(concept)
+    }
+
+    fn shown(&mut self, demo: &crate::data::Demo) {
+        self.inner.shown(demo);
     }
 }

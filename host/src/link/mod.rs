@@ -354,3 +354,46 @@ impl<T: Transport> Client<T> {
         &mut self.transport
     }
 }
+
+/// Either link, chosen at run time (`--can` or not).
+pub enum AnyTransport {
+    /// A serial port with COBS frames.
+    Serial(serial::SerialTransport),
+    /// An SLCAN adapter with ISO-TP.
+    Slcan(slcan::SlcanTransport),
+}
+
+impl Transport for AnyTransport {
+    fn send(&mut self, packet: &[u8]) -> Result<(), LinkError> {
+        match self {
+            AnyTransport::Serial(t) => t.send(packet),
+            AnyTransport::Slcan(t) => t.send(packet),
+        }
+    }
+    fn recv(&mut self, timeout: Duration) -> Result<Option<Vec<u8>>, LinkError> {
+        match self {
+            AnyTransport::Serial(t) => t.recv(timeout),
+            AnyTransport::Slcan(t) => t.recv(timeout),
+        }
+    }
+    fn describe(&self) -> String {
+        match self {
+            AnyTransport::Serial(t) => t.describe(),
+            AnyTransport::Slcan(t) => t.describe(),
+        }
+    }
+}
+
+/// Opens `port` — a serial port, or with `can` an SLCAN adapter on the protocol's default CAN ids — and
+/// says hello.
+pub fn open(port: &str, can: bool, cfg: ClientConfig) -> Result<Client<AnyTransport>, LinkError> {
+    let t = if can {
+        AnyTransport::Slcan(slcan::SlcanTransport::open(
+            port,
+            marionette_protocol::can::CanIds::default(),
+        )?)
+    } else {
+        AnyTransport::Serial(serial::SerialTransport::open(port)?)
+    };
+    Client::connect(t, cfg)
+}

@@ -1,0 +1,351 @@
+//! The session commands' arguments and their runs: `info`, `push`, `stop`, `teach`, `recall`, `demo`.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, Result};
+use clap::{Args, ValueEnum};
+use indicatif::{ProgressBar, ProgressStyle};
+use serde::Serialize;
+
+use super::{open_memory, teach, DeviceRobot, TerminalTeacher};
+use crate::data::{self, Demo, FeatureConfig};
+use crate::learner::{LearnerConfig, Memory, OracleTeacher};
+use crate::link::{self, AnyTransport, Client, ClientConfig};
+use marionette_protocol::message::TableKind;
+
+/// How to reach the device.
+#[derive(Args, Clone, Debug)]
+pub struct LinkArgs {
+    /// The device's serial port (or, with --can, the SLCAN adapter's port), e.g. /dev/ttyACM0.
+    #[arg(long)]
+    pub port: String,
+    /// Talk CAN (ISO-TP) through an SLCAN adapter on --port instead of the serial protocol.
+    #[arg(long)]
+    pub can: bool,
+    /// Milliseconds to wait for each reply before sending the command again.
+    #[arg(long, default_value_t = 700)]
+    pub timeout_ms: u64,
+}
+
+impl LinkArgs {
+    /// Opens the link and says hello.
+    pub fn connect(&self) -> Result<Client<AnyTransport>> {
+        let cfg = ClientConfig {
+            timeout: std::time::Duration::from_millis(self.timeout_ms),
+            ..ClientConfig::default()
+        };
+        Ok(link::open(&self.port, self.can, cfg)?)
+    }
+}
+
+/// `marionette info`.
+#[derive(Args, Debug)]
+pub struct InfoArgs {
+    #[command(flatten)]
+    link: LinkArgs,
+}
+
+/// Prints the device's hello and its active tables.
+pub fn run_info(a: &InfoArgs) -> Result<()> {
+    let mut c = a.link.connect()?;
+    let h = c.hello().clone();
+    let caps = h.capacities;
+    println!("device on {}", c.describe());
+    println!(
+        "protocol {} firmware {}.{}.{}",
+        h.protocol_version, h.firmware_version.0, h.firmware_version.1, h.firmware_version.2
+    );
+    println!(
+        "capacities: {} models of up to {} states in {} dimensions, {} servo channels, {} motor programs, model table {} B, motor table {} B, packets {} B",
+        caps.max_models, caps.max_states, caps.max_dim, caps.channels, caps.max_programs, caps.max_model_table, caps.max_motor_table, caps.max_packet
+    );
+    for kind in [TableKind::Models, TableKind::Motor] {
+        match c.table_status(kind)?.active {
+            Some(t) => println!(
+                "{kind:?} table: {} entries, {} bytes, CRC {:08x}, sequence {}",
+                t.count, t.len, t.crc, t.sequence
+            ),
+            None => println!("{kind:?} table: none"),
+        }
+    }
+    Ok(())
+}
+
+/// `marionette push`.
+#[derive(Args, Debug)]
+pub struct PushArgs {
+    #[command(flatten)]
+    link: LinkArgs,
+    /// The memory file whose models to send.
+    #[arg(long)]
+    memory: PathBuf,
+}
+
+/// Sends a memory's tables, verified; the device keeps its previous tables if anything fails.
+pub fn run_push(a: &PushArgs) -> Result<()> {
+    let mem = Memory::load(&a.memory)?;
+    let mut robot = DeviceRobot::new(a.link.connect()?);
+    let sent = robot
+        .push_models(&mem)
+        .with_context(|| format!("pushing {}", a.memory.display()))?;
+    let on_device = mem.models.len() - robot.left_out.len();
+    if sent {
+        println!(
+            "sent {on_device} models ({} LTM prototypes, {} WM exemplars) to {}",
+            mem.ltm_size(),
+            on_device - mem.ltm_size(),
+            robot.client.describe()
+        );
+    } else {
+        println!("the memory holds no models: nothing sent");
+    }
+    if !robot.left_out.is_empty() {
+        println!(
+            "the device holds {} models: {} older WM exemplars were left out (ids {:?})",
+            robot.client.capacities().max_models,
+            robot.left_out.len(),
+            robot.left_out
+        );
+    }
+    Ok(())
+}
+
+/// `marionette stop`.
+#[derive(Args, Debug)]
+pub struct StopArgs {
+    #[command(flatten)]
+    link: LinkArgs,
+}
+
+/// Stops all motion at once.
+pub fn run_stop(a: &StopArgs) -> Result<()> {
+    a.link.connect()?.stop()?;
+    println!("stopped");
+    Ok(())
+}
+
+/// Who judges.
+#[derive(Clone, Copy, Debug, ValueEnum)]
+pub enum TeacherKind {
+    /// Rewards when the guess means the demo's `concept` (from the data file).
+    Oracle,
+    /// Asks a person on the terminal.
+    Terminal,
+}
+
+/// `marionette teach`.
+#[derive(Args, Debug)]
+pub struct TeachArgs {
+    #[command(flatten)]
+    link: LinkArgs,
+    /// Demonstrations to teach, in order (JSON Lines or a folder of $1 XML logs).
+    #[arg(long)]
+    data: PathBuf,
+    /// Who judges the robot's guesses.
+    #[arg(long, value_enum, default_value_t = TeacherKind::Oracle)]
+    teacher: TeacherKind,
+    /// The memory: taught further when it exists, created when not. The journal is FILE.journal.
+    #[arg(long)]
+    memory: PathBuf,
+    /// Go on with an interrupted session (same data and memory).
+    #[arg(long)]
+    resume: bool,
+    /// Seed of a new memory's learner.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// A camera endpoint for babbling new concepts' motor programs (not built yet: refused).
+    #[arg(long)]
+    camera: Option<PathBuf>,
+}
+
+fn bar() -> ProgressBar {
+    let b = ProgressBar::new(0);
+    b.set_style(
+        ProgressStyle::with_template("{spinner} [{bar:40}] {pos}/{len} demos {msg}")
+            .expect("valid template")
+            .progress_chars("=> "),
+    );
+    b
+}
+
+/// Runs a teach session against the device.
+pub fn run_teach(a: &TeachArgs, config: &LearnerConfig, features: &FeatureConfig) -> Result<()> {
+    if let Some(c) = &a.camera {
+        anyhow::bail!(
+            "--camera {}: motor babbling is not built yet; teach without a camera",
+            c.display()
+        );
+    }
+    let demos = data::load(&a.data)?;
+    let memory = open_memory(&a.memory, config, a.seed)?;
+    let mut robot = DeviceRobot::new(a.link.connect()?);
+    let mut oracle = OracleTeacher::new();
+    for c in &memory.concepts {
+        oracle.remember(c.id, &c.name);
+    }
+    let stdin = std::io::stdin();
+    let mut terminal = TerminalTeacher::new(stdin.lock(), std::io::stderr(), &memory);
+    let progress = bar();
+    let data_name = a.data.display().to_string();
+    let summary = match a.teacher {
+        TeacherKind::Oracle => teach(
+            &data_name,
+            &demos,
+            features,
+            &a.memory,
+            memory,
+            &mut robot,
+            &mut oracle,
+            a.resume,
+            &progress,
+        )?,
+        TeacherKind::Terminal => teach(
+            &data_name,
+            &demos,
+            features,
+            &a.memory,
+            memory,
+            &mut robot,
+            &mut terminal,
+            a.resume,
+            &progress,
+        )?,
+    };
+    progress.finish_and_clear();
+    let rewarded = summary
+        .first_reinforcement
+        .iter()
+        .filter(|&&r| r > 0)
+        .count();
+    println!(
+        "taught demos {}..{} of {}: first guess rewarded {rewarded} times; {} concepts, WM {}, LTM {}; memory {}",
+        summary.first_demo,
+        summary.first_demo + summary.learned,
+        a.data.display(),
+        summary.concepts,
+        summary.wm,
+        summary.ltm,
+        a.memory.display()
+    );
+    if !robot.left_out.is_empty() {
+        println!(
+            "the device could not hold {} older WM exemplars",
+            robot.left_out.len()
+        );
+    }
+    Ok(())
+}
+
+/// `marionette recall`.
+#[derive(Args, Debug)]
+pub struct RecallArgs {
+    #[command(flatten)]
+    link: LinkArgs,
+    /// Demonstrations to recognise (their `concept` is only used to score the device).
+    #[arg(long)]
+    data: PathBuf,
+    /// Print one JSON object on stdout.
+    #[arg(long)]
+    json: bool,
+}
+
+/// What `recall` reports.
+#[derive(Serialize, Debug)]
+pub struct RecallReport {
+    /// Demos recognised.
+    pub demos: usize,
+    /// Fraction recognised as their concept.
+    pub accuracy: f64,
+    /// As `eval`'s report: rows true concept, columns recognised, in percent of each row.
+    pub confusion: crate::eval::report::Confusion,
+    /// Per demo: its id and what the device recognised.
+    pub recognised: Vec<(String, String)>,
+}
+
+/// Has the device recognise every demo on its own (its tables name the concepts).
+pub fn recall(
+    client: &mut Client<impl link::Transport>,
+    demos: &[Demo],
+    features: &FeatureConfig,
+    progress: &ProgressBar,
+) -> Result<RecallReport> {
+    let labels = crate::eval::concept_names(demos);
+    let n = labels.len();
+    let mut counts = vec![vec![0usize; n]; n];
+    let mut totals = vec![0usize; n];
+    let mut recognised = Vec::new();
+    let mut correct = 0;
+    progress.set_length(demos.len() as u64);
+    for d in demos {
+        let x = features.extract(d);
+        let frames: Vec<Vec<f32>> = x
+            .frames()
+            .map(|f| f.iter().map(|&v| v as f32).collect())
+            .collect();
+        let r = client
+            .score(&frames)
+            .with_context(|| format!("demo {}", d.id))?;
+        let got = r.best_name.to_string();
+        let row = labels.iter().position(|c| *c == d.concept).expect("listed");
+        totals[row] += 1;
+        if let Some(col) = labels.iter().position(|c| *c == got) {
+            counts[row][col] += 1;
+        }
+        correct += usize::from(got == d.concept);
+        recognised.push((d.id.clone(), got));
+        progress.inc(1);
+    }
+    let percent = counts
+        .iter()
+        .zip(&totals)
+        .map(|(row, &t)| {
+            row.iter()
+                .map(|&c| {
+                    if t > 0 {
+                        100.0 * c as f64 / t as f64
+                    } else {
+                        0.0
+                    }
+                })
+                .collect()
+        })
+        .collect();
+    Ok(RecallReport {
+        demos: demos.len(),
+        accuracy: correct as f64 / demos.len().max(1) as f64,
+        confusion: crate::eval::report::Confusion { labels, percent },
+        recognised,
+    })
+}
+
+/// Runs `recall`.
+pub fn run_recall(a: &RecallArgs, features: &FeatureConfig) -> Result<()> {
+    let demos = data::load(&a.data)?;
+    let mut c = a.link.connect()?;
+    if c.table_status(TableKind::Models)?.active.is_none() {
+        anyhow::bail!(
+            "{}: the device has no model table; teach it or `marionette push` a memory first",
+            c.describe()
+        );
+    }
+    let progress = bar();
+    let report = recall(&mut c, &demos, features, &progress)?;
+    progress.finish_and_clear();
+    if a.json {
+        println!("{}", serde_json::to_string(&report)?);
+    } else {
+        println!(
+            "recognised {:.2} % of {} demos of {} on {}",
+            100.0 * report.accuracy,
+            report.demos,
+            a.data.display(),
+            c.describe()
+        );
+    }
+    Ok(())
+}
+
+/// A demo of the data (used by `demo`): the default path, relative to the repository.
+pub fn bundled_sample() -> &'static Path {
+    Path::new("data/dollar1/relational.jsonl")
+}

@@ -1,0 +1,266 @@
+//! `marionette demo`, the main job: start `hil-sim` on pseudo-terminals, teach it one fold of the bundled
+//! sample with the oracle teacher over the serial link (or CAN), have the device recall the held-out demos
+//! on its own, and write the report.
+
+use std::io::{BufRead, BufReader};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+
+use anyhow::{bail, Context, Result};
+use clap::Args;
+use serde::Serialize;
+
+use super::cli::{recall, RecallReport};
+use super::{teach, DeviceRobot};
+use crate::data::{self, FeatureConfig};
+use crate::eval::folds;
+use crate::learner::{Learner, LearnerConfig, Memory, OracleTeacher};
+use crate::link::{self, ClientConfig};
+
+/// `marionette demo`.
+#[derive(Args, Debug)]
+pub struct DemoArgs {
+    /// Demonstrations (default: the bundled $1 sample, data/dollar1/relational.jsonl).
+    #[arg(long, default_value = "data/dollar1/relational.jsonl")]
+    data: PathBuf,
+    /// Folder for the memory, its journal, the folds and the report.
+    #[arg(long, default_value = "out/demo")]
+    out: PathBuf,
+    /// Folds of the split (as `eval` and `split` make them).
+    #[arg(long, default_value_t = 5)]
+    folds: usize,
+    /// The held-out fold.
+    #[arg(long, default_value_t = 0)]
+    fold: usize,
+    /// Seed of the folds, the presentation order and the learner.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Teach and recall over CAN (the emulated SLCAN adapter) instead of the serial link.
+    #[arg(long)]
+    can: bool,
+    /// The hil-sim program (default: $MARIONETTE_HIL_SIM, else beside this program).
+    #[arg(long)]
+    hil_sim: Option<PathBuf>,
+}
+
+/// A running hil-sim, stopped (SIGTERM) when dropped.
+pub struct Emulator {
+    child: Child,
+    /// Its serial link.
+    pub serial: String,
+    /// Its SLCAN adapter.
+    pub can: String,
+}
+
+impl Drop for Emulator {
+    fn drop(&mut self) {
+        // SIGTERM lets it remove its links and temporary flash; fall back to a kill.
+        let pid = self.child.id() as libc::pid_t;
+        // Safety: signalling our own child process; no memory is touched.
+        unsafe {
+            libc::kill(pid, libc::SIGTERM);
+        }
+        for _ in 0..50 {
+            if matches!(self.child.try_wait(), Ok(Some(_))) {
+                return;
+            }
+            std::thread::sleep(std::time::Duration::from_millis(20));
+        }
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+/// The hil-sim program to run.
+pub fn find_hil_sim(given: Option<&Path>) -> Result<PathBuf> {
+    if let Some(p) = given {
+        return Ok(p.to_path_buf());
+    }
+    if let Some(p) = std::env::var_os("MARIONETTE_HIL_SIM") {
+        return Ok(PathBuf::from(p));
+    }
+    let beside = std::env::current_exe()?.with_file_name("hil-sim");
+    if beside.exists() {
+        return Ok(beside);
+    }
+    bail!("cannot find hil-sim beside {} (build it: cargo build --release --workspace, or pass --hil-sim PATH)", beside.display())
+}
+
+/// Starts hil-sim with its links at `dir/serial` and `dir/can` and waits for its `ready` block.
+pub fn start_emulator(program: &Path, dir: &Path) -> Result<Emulator> {
+    let (serial, can) = (dir.join("serial"), dir.join("can"));
+    let mut child = Command::new(program)
+        .arg("--serial")
+        .arg(&serial)
+        .arg("--can")
+        .arg(&can)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::inherit())
+        .spawn()
+        .with_context(|| format!("starting {}", program.display()))?;
+    let out = child.stdout.take().expect("piped");
+    let mut lines = BufReader::new(out).lines();
+    let mut emu = Emulator {
+        child,
+        serial: String::new(),
+        can: String::new(),
+    };
+    let mut ready = false;
+    while let Some(line) = lines.next().transpose()? {
+        match line.split_once(' ') {
+            _ if line == "ready" => ready = true,
+            Some(("serial", p)) if ready => emu.serial = p.to_string(),
+            Some(("can", p)) if ready => emu.can = p.to_string(),
+            Some(("flash", _)) if ready => break,
+            _ => {}
+        }
+    }
+    if emu.serial.is_empty() || emu.can.is_empty() {
+        bail!(
+            "{} exited or printed no ready block with its endpoints",
+            program.display()
+        );
+    }
+    // Keep draining its stdout (events) so it never blocks on a full pipe.
+    std::thread::spawn(move || for _ in lines {});
+    Ok(emu)
+}
+
+/// What `demo` reports.
+#[derive(Serialize)]
+struct DemoReport {
+    dataset: String,
+    link: String,
+    fold: usize,
+    folds: usize,
+    seed: u64,
+    train: usize,
+    recall: RecallReport,
+    /// Fraction of test demos that the device and the host's own recall give the same concept.
+    device_host_agreement: f64,
+    host_accuracy: f64,
+    concepts: usize,
+    wm_size: usize,
+    ltm_size: usize,
+    seconds: f64,
+}
+
+/// Runs the main job.
+pub fn run_demo(a: &DemoArgs) -> Result<()> {
+    let started = std::time::Instant::now();
+    let demos = data::load(&a.data)?;
+    anyhow::ensure!(
+        a.fold < a.folds && a.folds >= 2,
+        "--fold {} must be below --folds {} (at least 2)",
+        a.fold,
+        a.folds
+    );
+    std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
+    let (train, test) = folds::split(
+        &demos,
+        a.folds,
+        a.fold,
+        a.seed,
+        crate::eval::order_seed(a.seed, a.fold, 0),
+    );
+    data::jsonl::save(&a.out.join("train.jsonl"), &train)?;
+    data::jsonl::save(&a.out.join("test.jsonl"), &test)?;
+    let memory_path = a.out.join("memory.json");
+    for p in [memory_path.clone(), super::Journal::path_for(&memory_path)] {
+        if p.exists() {
+            std::fs::remove_file(&p)
+                .with_context(|| format!("removing the previous {}", p.display()))?;
+        }
+    }
+    let program = find_hil_sim(a.hil_sim.as_deref())?;
+    let emu = start_emulator(&program, &a.out)?;
+    let port = if a.can {
+        emu.can.clone()
+    } else {
+        emu.serial.clone()
+    };
+    let client = link::open(&port, a.can, ClientConfig::default())?;
+    let link_name = client.describe();
+    eprintln!(
+        "hil-sim ready; teaching {} demos over {link_name}",
+        train.len()
+    );
+    let mut robot = DeviceRobot::new(client);
+    let features = FeatureConfig::default();
+    let memory = Memory::new(LearnerConfig::default(), a.seed);
+    let progress = indicatif::ProgressBar::new(0);
+    let mut teacher = OracleTeacher::new();
+    let data_name = a.out.join("train.jsonl").display().to_string();
+    let summary = teach(
+        &data_name,
+        &train,
+        &features,
+        &memory_path,
+        memory,
+        &mut robot,
+        &mut teacher,
+        false,
+        &progress,
+    )?;
+    progress.finish_and_clear();
+    eprintln!("recalling {} held-out demos through the device", test.len());
+    let progress = indicatif::ProgressBar::new(0);
+    let report = recall(&mut robot.client, &test, &features, &progress)?;
+    progress.finish_and_clear();
+    let learner = Learner {
+        memory: Memory::load(&memory_path)?,
+    };
+    let mut same = 0;
+    let mut host_ok = 0;
+    for (d, (_, dev)) in test.iter().zip(&report.recognised) {
+        let host = learner
+            .recall(&features.extract(d))
+            .and_then(|r| learner.memory.concept(r.concept))
+            .map(|c| c.name.clone())
+            .unwrap_or_default();
+        same += usize::from(&host == dev);
+        host_ok += usize::from(host == d.concept);
+    }
+    let out = DemoReport {
+        dataset: a.data.display().to_string(),
+        link: link_name.clone(),
+        fold: a.fold,
+        folds: a.folds,
+        seed: a.seed,
+        train: train.len(),
+        device_host_agreement: same as f64 / test.len() as f64,
+        host_accuracy: host_ok as f64 / test.len() as f64,
+        concepts: summary.concepts,
+        wm_size: summary.wm,
+        ltm_size: summary.ltm,
+        seconds: started.elapsed().as_secs_f64(),
+        recall: report,
+    };
+    crate::fsutil::write_atomic(
+        &a.out.join("report.json"),
+        &serde_json::to_vec_pretty(&out)?,
+    )?;
+    let md = format!(
+        "# Teach and recall through the emulated controller\n\n\
+         Data `{}`, fold {} of {} (seed {}): {} demos taught over {} with the oracle teacher, {} held out.\n\n\
+         | | value |\n|---|---|\n| device recall accuracy | {:.2} % |\n| host recall accuracy (same memory) | {:.2} % |\n\
+         | device and host recognise the same concept | {:.2} % |\n| concepts / WM / LTM | {} / {} / {} |\n| seconds | {:.1} |\n",
+        out.dataset, a.fold, a.folds, a.seed, out.train, link_name, test.len(),
+        100.0 * out.recall.accuracy, 100.0 * out.host_accuracy, 100.0 * out.device_host_agreement,
+        out.concepts, out.wm_size, out.ltm_size, out.seconds
+    );
+    crate::fsutil::write_atomic(&a.out.join("report.md"), md.as_bytes())?;
+    println!(
+        "device recall {:.2} % of {} held-out demos (host {:.2} %, agreement {:.2} %); {} concepts, WM {}, LTM {}; report: {}",
+        100.0 * out.recall.accuracy,
+        test.len(),
+        100.0 * out.host_accuracy,
+        100.0 * out.device_host_agreement,
+        out.concepts,
+        out.wm_size,
+        out.ltm_size,
+        a.out.join("report.md").display()
+    );
+    drop(emu);
+    Ok(())
+}

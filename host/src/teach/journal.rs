@@ -1,0 +1,147 @@
+//! The session journal (`MEMORY.journal`): every demonstration, the scores the device reported for it and
+//! every judgment are appended (and synced) before they are acted on, so that a killed session resumes
+//! exactly where it was, replaying what the teacher already said instead of asking again.
+
+use std::fs::{File, OpenOptions};
+use std::io::{BufRead, BufReader, Write};
+use std::path::{Path, PathBuf};
+
+use serde::{Deserialize, Serialize};
+
+use crate::learner::{ConceptId, ModelId};
+
+/// One line of the journal.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "event", rename_all = "snake_case")]
+pub enum Entry {
+    /// A session began: which data, and how many demos the memory had seen before it.
+    Session {
+        /// The data file.
+        data: String,
+        /// Demos in it.
+        demos: usize,
+        /// `Memory::demos_seen` when the session began.
+        start_seen: u64,
+    },
+    /// The device's log-likelihoods for demo `demo` (index in the data file).
+    Scores {
+        /// Index in the data file.
+        demo: usize,
+        /// The demo's id.
+        id: String,
+        /// `(model, log-likelihood)`.
+        scores: Vec<(ModelId, f64)>,
+    },
+    /// The teacher judged the robot's guess of `concept` for demo `demo`.
+    Judgment {
+        /// Index in the data file.
+        demo: usize,
+        /// The concept performed.
+        concept: ConceptId,
+        /// Reward (true) or punishment.
+        reward: bool,
+    },
+    /// The teacher named a new concept.
+    Name {
+        /// Index in the data file.
+        demo: usize,
+        /// The new concept.
+        concept: ConceptId,
+        /// Its name.
+        name: String,
+    },
+    /// Demo `demo` is learned and the memory saved.
+    Learned {
+        /// Index in the data file.
+        demo: usize,
+    },
+}
+
+/// An append-only journal file.
+pub struct Journal {
+    file: File,
+    path: PathBuf,
+}
+
+/// A journal that cannot be read or written.
+#[derive(Debug, thiserror::Error)]
+#[error("{}{}: {why}", path.display(), line.map(|l| format!(":{l}")).unwrap_or_default())]
+pub struct JournalError {
+    /// The file.
+    pub path: PathBuf,
+    /// The line, when one is at fault.
+    pub line: Option<usize>,
+    /// What is wrong.
+    pub why: String,
+}
+
+impl Journal {
+    /// The journal beside a memory file.
+    pub fn path_for(memory: &Path) -> PathBuf {
+        let mut p = memory.as_os_str().to_owned();
+        p.push(".journal");
+        PathBuf::from(p)
+    }
+
+    /// Opens for appending (creating it when missing).
+    pub fn open(path: &Path) -> Result<Self, JournalError> {
+        let file = OpenOptions::new()
+            .create(true)
+            .append(true)
+            .open(path)
+            .map_err(|e| JournalError {
+                path: path.into(),
+                line: None,
+                why: e.to_string(),
+            })?;
+        Ok(Journal {
+            file,
+            path: path.into(),
+        })
+    }
+
+    /// Appends one entry and syncs it to disk.
+    pub fn append(&mut self, e: &Entry) -> Result<(), JournalError> {
+        let mut line = serde_json::to_vec(e).expect("journal entries serialise");
+        line.push(b'\n');
+        let err = |x: std::io::Error| JournalError {
+            path: self.path.clone(),
+            line: None,
+            why: x.to_string(),
+        };
+        self.file.write_all(&line).map_err(err)?;
+        self.file.sync_data().map_err(err)
+    }
+
+    /// Every entry of a journal file. A last line cut by a crash is dropped; any other bad line is an error.
+    pub fn read(path: &Path) -> Result<Vec<Entry>, JournalError> {
+        let f = File::open(path).map_err(|e| JournalError {
+            path: path.into(),
+            line: None,
+            why: e.to_string(),
+        })?;
+        let lines: Vec<String> = BufReader::new(f)
+            .lines()
+            .collect::<Result<_, _>>()
+            .map_err(|e| JournalError {
+                path: path.into(),
+                line: None,
+                why: e.to_string(),
+            })?;
+        let mut out = Vec::new();
+        for (i, l) in lines.iter().enumerate() {
+            match serde_json::from_str(l) {
+                Ok(e) => out.push(e),
+                Err(_) if i + 1 == lines.len() => break,
+                Err(e) => {
+                    return Err(JournalError {
+                        path: path.into(),
+                        line: Some(i + 1),
+                        why: e.to_string(),
+                    })
+                }
+            }
+        }
+        Ok(out)
+    }
+}

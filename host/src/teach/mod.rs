@@ -1,0 +1,309 @@
+//! Teach sessions (Figure 3 with a real device in the loop): each demonstration is scored by the device,
+//! the learner searches with the device's ranking, the robot performs each guess, the teacher judges, and
+//! the memory and the device's tables follow. Everything is journaled before it is acted on.
+
+pub mod cli;
+pub mod demo;
+pub mod journal;
+mod robot;
+mod teachers;
+
+use std::collections::VecDeque;
+use std::path::Path;
+
+use indicatif::ProgressBar;
+
+pub use journal::{Entry, Journal, JournalError};
+pub use robot::{DeviceRobot, Robot, RobotError};
+pub use teachers::TerminalTeacher;
+
+use crate::data::{Demo, FeatureConfig};
+use crate::learner::{ConceptId, Judgment, Learner, LearnerConfig, Memory, MemoryError, Teacher};
+
+/// Why a session stopped.
+#[derive(Debug, thiserror::Error)]
+pub enum SessionError {
+    /// The device failed.
+    #[error(transparent)]
+    Robot(#[from] RobotError),
+    /// The memory file could not be read or written.
+    #[error(transparent)]
+    Memory(#[from] MemoryError),
+    /// The journal could not be read or written.
+    #[error(transparent)]
+    Journal(#[from] JournalError),
+    /// Learning failed.
+    #[error("demo {id}: {why}")]
+    Learn {
+        /// The demo at fault.
+        id: String,
+        /// Why.
+        why: String,
+    },
+    /// `--resume` does not fit what is on disk.
+    #[error("cannot resume: {0}")]
+    Resume(String),
+}
+
+/// What a session did.
+#[derive(Clone, Debug, Default)]
+pub struct SessionSummary {
+    /// Demos learned in this run.
+    pub learned: usize,
+    /// The index of the first demo this run learned (after a resume, not 0).
+    pub first_demo: usize,
+    /// The teacher's first reinforcement per demo of this run.
+    pub first_reinforcement: Vec<i8>,
+    /// Concepts, WM and LTM size at the end.
+    pub concepts: usize,
+    /// See `concepts`.
+    pub wm: usize,
+    /// See `concepts`.
+    pub ltm: usize,
+}
+
+/// Between the learner and the teacher: the robot performs each guess before the teacher judges it, and
+/// every judgment and name is journaled first. Judgments already journaled (a resumed demo) are replayed.
+struct SessionTeacher<'a> {
+    robot: &'a mut dyn Robot,
+    teacher: &'a mut dyn Teacher,
+    journal: &'a mut Journal,
+    demo: usize,
+    replay: VecDeque<Entry>,
+    names: &'a dyn Fn(ConceptId) -> String,
+    error: Option<SessionError>,
+}
+
+impl Teacher for SessionTeacher<'_> {
+    fn judge(&mut self, concept: ConceptId) -> Judgment {
+        if let Some(Entry::Judgment {
+            concept: c, reward, ..
+        }) = self.replay.front()
+        {
+            if *c == concept {
+                let r = *reward;
+                self.replay.pop_front();
+                return if r {
+                    Judgment::Reward
+                } else {
+                    Judgment::Punish
+                };
+            }
+        }
+        self.replay.clear();
+        match self.robot.perform(concept) {
+            Ok(true) => eprintln!("  the robot performs {:?}", (self.names)(concept)),
+            Ok(false) => eprintln!(
+                "  the robot guesses {:?}; it has no motor program for it yet, so nothing was performed",
+                (self.names)(concept)
+            ),
+            Err(e) => eprintln!("  the robot guesses {:?} but could not perform it: {e}", (self.names)(concept)),
+        }
+        let j = self.teacher.judge(concept);
+        let entry = Entry::Judgment {
+            demo: self.demo,
+            concept,
+            reward: j == Judgment::Reward,
+        };
+        if let Err(e) = self.journal.append(&entry) {
+            self.error.get_or_insert(e.into());
+        }
+        j
+    }
+
+    fn name_new_concept(&mut self, concept: ConceptId) -> String {
+        if let Some(Entry::Name {
+            concept: c, name, ..
+        }) = self.replay.front()
+        {
+            if *c == concept {
+                let n = name.clone();
+                self.replay.pop_front();
+                return n;
+            }
+        }
+        let name = self.teacher.name_new_concept(concept);
+        if let Err(e) = self.journal.append(&Entry::Name {
+            demo: self.demo,
+            concept,
+            name: name.clone(),
+        }) {
+            self.error.get_or_insert(e.into());
+        }
+        name
+    }
+}
+
+/// The memory at `path`, or a new one with `config` and `seed` when the file does not exist.
+pub fn open_memory(path: &Path, config: &LearnerConfig, seed: u64) -> Result<Memory, MemoryError> {
+    if path.exists() {
+        Memory::load(path)
+    } else {
+        Ok(Memory::new(config.clone(), seed))
+    }
+}
+
+/// Where a session starts and what it replays.
+fn plan(
+    mem: &Memory,
+    journal_path: &Path,
+    data: &str,
+    n: usize,
+    resume: bool,
+) -> Result<(u64, usize, VecDeque<Entry>), SessionError> {
+    if !resume {
+        return Ok((mem.demos_seen, 0, VecDeque::new()));
+    }
+    if !journal_path.exists() {
+        return Err(SessionError::Resume(format!(
+            "no journal at {}",
+            journal_path.display()
+        )));
+    }
+    let entries = Journal::read(journal_path)?;
+    let start = entries
+        .iter()
+        .rposition(|e| matches!(e, Entry::Session { .. }))
+        .ok_or_else(|| {
+            SessionError::Resume(format!("{} records no session", journal_path.display()))
+        })?;
+    let Entry::Session {
+        data: d,
+        demos,
+        start_seen,
+    } = &entries[start]
+    else {
+        unreachable!("matched above")
+    };
+    if *demos != n || d != data {
+        return Err(SessionError::Resume(format!(
+            "the journal's session taught {demos} demos of {d}, not {n} of {data}"
+        )));
+    }
+    let done = mem
+        .demos_seen
+        .checked_sub(*start_seen)
+        .filter(|&k| k as usize <= n)
+        .ok_or_else(|| {
+            SessionError::Resume(format!(
+                "the memory has seen {} demos, the session began at {start_seen}",
+                mem.demos_seen
+            ))
+        })? as usize;
+    let replay = entries[start + 1..]
+        .iter()
+        .filter(|e| match e {
+            Entry::Scores { demo, .. }
+            | Entry::Judgment { demo, .. }
+            | Entry::Name { demo, .. } => *demo == done,
+            _ => false,
+        })
+        .cloned()
+        .collect();
+    Ok((*start_seen, done, replay))
+}
+
+/// Teaches `demos` in order. The memory at `memory_path` (or a new one) is saved after every demo; the
+/// journal lives beside it. With `resume`, an interrupted session goes on where the memory file stopped.
+#[allow(clippy::too_many_arguments)]
+pub fn teach(
+    data_name: &str,
+    demos: &[Demo],
+    features: &FeatureConfig,
+    memory_path: &Path,
+    mut memory: Memory,
+    robot: &mut dyn Robot,
+    teacher: &mut dyn Teacher,
+    resume: bool,
+    progress: &ProgressBar,
+) -> Result<SessionSummary, SessionError> {
+    let journal_path = Journal::path_for(memory_path);
+    let (start_seen, first, mut replay) =
+        plan(&memory, &journal_path, data_name, demos.len(), resume)?;
+    let mut journal = Journal::open(&journal_path)?;
+    if !resume {
+        journal.append(&Entry::Session {
+            data: data_name.to_string(),
+            demos: demos.len(),
+            start_seen,
+        })?;
+    }
+    robot.sync(&memory)?;
+    let mut summary = SessionSummary {
+        first_demo: first,
+        ..SessionSummary::default()
+    };
+    progress.set_length(demos.len() as u64);
+    progress.set_position(first as u64);
+    for (i, d) in demos.iter().enumerate().skip(first) {
+        progress.set_message(d.id.clone());
+        teacher.shown(d);
+        let x = features.extract(d);
+        let scores = match replay.front() {
+            Some(Entry::Scores { demo, scores, .. }) if *demo == i => {
+                let s = scores.clone();
+                replay.pop_front();
+                s
+            }
+            _ => {
+                replay.clear();
+                let s = if memory.models.is_empty() {
+                    Vec::new()
+                } else {
+                    robot.score(&x)?
+                };
+                journal.append(&Entry::Scores {
+                    demo: i,
+                    id: d.id.clone(),
+                    scores: s.clone(),
+                })?;
+                s
+            }
+        };
+        let mut learner = Learner { memory };
+        let names_of = learner
+            .memory
+            .concepts
+            .iter()
+            .map(|c| (c.id, c.name.clone()))
+            .collect::<std::collections::HashMap<_, _>>();
+        let names = move |c: ConceptId| {
+            names_of
+                .get(&c)
+                .cloned()
+                .unwrap_or_else(|| format!("concept {c}"))
+        };
+        let mut st = SessionTeacher {
+            robot: &mut *robot,
+            teacher: &mut *teacher,
+            journal: &mut journal,
+            demo: i,
+            replay: std::mem::take(&mut replay),
+            names: &names,
+            error: None,
+        };
+        let outcome =
+            learner
+                .observe_scored(&x, &scores, &mut st)
+                .map_err(|e| SessionError::Learn {
+                    id: d.id.clone(),
+                    why: e.to_string(),
+                })?;
+        if let Some(e) = st.error.take() {
+            return Err(e);
+        }
+        memory = learner.memory;
+        memory.save(memory_path)?;
+        journal.append(&Entry::Learned { demo: i })?;
+        summary
+            .first_reinforcement
+            .push(outcome.first_reinforcement);
+        summary.learned += 1;
+        robot.sync(&memory)?;
+        progress.inc(1);
+    }
+    summary.concepts = memory.concepts.len();
+    summary.wm = memory.wm_size();
+    summary.ltm = memory.ltm_size();
+    Ok(summary)
+}

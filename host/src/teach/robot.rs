@@ -1,0 +1,122 @@
+//! The robot as a teach session sees it: something that scores demonstrations, performs concepts and keeps
+//! its tables in step with the memory. [`DeviceRobot`] is the real controller behind a link.
+
+use crate::hmm::Sequence;
+use crate::learner::{ConceptId, Memory, ModelId};
+use crate::link::{Client, LinkError, Transport};
+use crate::tables::{model_table_for, TableBuildError};
+use marionette_protocol::message::TableKind;
+
+/// Why the robot failed.
+#[derive(Debug, thiserror::Error)]
+pub enum RobotError {
+    /// The link failed.
+    #[error(transparent)]
+    Link(#[from] LinkError),
+    /// The memory does not fit the device's tables.
+    #[error(transparent)]
+    Table(#[from] TableBuildError),
+    /// The device holds another table than the one sent.
+    #[error(
+        "{link}: after the upload the device's {kind:?} table has CRC {got:08x}, not {want:08x}"
+    )]
+    Verify {
+        /// The link.
+        link: String,
+        /// Which table.
+        kind: TableKind,
+        /// What we sent.
+        want: u32,
+        /// What it holds.
+        got: u32,
+    },
+}
+
+/// A robot in a teach session.
+pub trait Robot {
+    /// `log P(x | λ)` for every model the robot holds.
+    fn score(&mut self, x: &Sequence) -> Result<Vec<(ModelId, f64)>, RobotError>;
+    /// Performs a concept; `Ok(false)` when the robot has no motor program for it.
+    fn perform(&mut self, concept: ConceptId) -> Result<bool, RobotError>;
+    /// Brings the robot's tables in step with `memory`.
+    fn sync(&mut self, memory: &Memory) -> Result<(), RobotError>;
+}
+
+/// The marionette's controller over a link.
+pub struct DeviceRobot<T: Transport> {
+    /// The connected client.
+    pub client: Client<T>,
+    uploaded: Option<u32>,
+    programs: Vec<ConceptId>,
+    /// Exemplars the last sync could not fit (oldest first).
+    pub left_out: Vec<ModelId>,
+}
+
+impl<T: Transport> DeviceRobot<T> {
+    /// A robot behind `client`.
+    pub fn new(client: Client<T>) -> Self {
+        DeviceRobot {
+            client,
+            uploaded: None,
+            programs: Vec::new(),
+            left_out: Vec::new(),
+        }
+    }
+
+    /// Uploads the memory's model table when it differs from what was last sent, then checks that the device
+    /// holds exactly it. On failure the device keeps its previous table.
+    pub fn push_models(&mut self, memory: &Memory) -> Result<bool, RobotError> {
+        let built = model_table_for(memory, self.client.capacities())?;
+        self.left_out = built.left_out.clone();
+        if memory.models.is_empty() {
+            return Ok(false);
+        }
+        let crc = marionette_protocol::crc32(&built.bytes);
+        if self.uploaded == Some(crc) {
+            return Ok(false);
+        }
+        self.client.upload(TableKind::Models, &built.bytes)?;
+        let got = self
+            .client
+            .table_status(TableKind::Models)?
+            .active
+            .map_or(0, |a| a.crc);
+        if got != crc {
+            return Err(RobotError::Verify {
+                link: self.client.describe(),
+                kind: TableKind::Models,
+                want: crc,
+                got,
+            });
+        }
+        self.uploaded = Some(crc);
+        Ok(true)
+    }
+}
+
+impl<T: Transport> Robot for DeviceRobot<T> {
+    fn score(&mut self, x: &Sequence) -> Result<Vec<(ModelId, f64)>, RobotError> {
+        let frames: Vec<Vec<f32>> = x
+            .frames()
+            .map(|f| f.iter().map(|&v| v as f32).collect())
+            .collect();
+        let ranking = self.client.score(&frames)?;
+        Ok(ranking
+            .scores
+            .iter()
+            .map(|s| (s.model_id as ModelId, s.log_likelihood as f64))
+            .collect())
+    }
+
+    fn perform(&mut self, concept: ConceptId) -> Result<bool, RobotError> {
+        if !self.programs.contains(&concept) {
+            return Ok(false);
+        }
+        self.client.play(concept as u16)?;
+        Ok(true)
+    }
+
+    fn sync(&mut self, memory: &Memory) -> Result<(), RobotError> {
+        self.push_models(memory).map(|_| ())
+    }
+}
