@@ -318,11 +318,12 @@ fn run_split(a: SplitArgs) -> Result<()> {
     data::jsonl::save(&a.train, &train).with_context(|| "writing the training fold")?;
     data::jsonl::save(&a.test, &test).with_context(|| "writing the test fold")?;
     eprintln!(
-        "fold {} of {}: {} training and {} test demos",
+        "fold {} of {}: {} training and {} test demos; `marionette teach --seed {}` learns as `eval` does on this fold",
         a.fold,
         a.folds,
         train.len(),
-        test.len()
+        test.len(),
+        eval::learner_seed(a.seed, a.fold, 0)
     );
     Ok(())
 }

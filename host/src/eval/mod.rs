@@ -77,6 +77,12 @@ pub fn order_seed(seed: u64, fold: usize, order: usize) -> u64 {
     seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ ((fold as u64) << 32) ^ order as u64
 }
 
+/// The seed of the learner of presentation order `order` of fold `fold` (what `teach --seed` takes to
+/// reproduce that fold of `eval`).
+pub fn learner_seed(seed: u64, fold: usize, order: usize) -> u64 {
+    order_seed(seed, fold, order) ^ 0x5EED
+}
+
 /// The dataset's concepts, sorted: the confusion matrix's rows and columns.
 pub fn concept_names(demos: &[Demo]) -> Vec<String> {
     let mut c: Vec<String> = demos.iter().map(|d| d.concept.clone()).collect();

@@ -21,6 +21,8 @@ pub mod train;
 use serde::{Deserialize, Serialize};
 
 pub use gaussian::Gaussian;
+/// The matrix type of covariances.
+pub type CovMatrix = nalgebra::DMatrix<f64>;
 pub use sequence::Sequence;
 pub use train::{HmmConfig, Init, Topology, TrainReport};
 

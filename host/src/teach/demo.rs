@@ -187,7 +187,11 @@ pub fn run_demo(a: &DemoArgs) -> Result<()> {
     );
     let mut robot = DeviceRobot::new(client);
     let features = FeatureConfig::default();
-    let memory = Memory::new(LearnerConfig::default(), a.seed);
+    // The learner seed `eval` uses on this fold, so the demo reproduces its learning.
+    let memory = Memory::new(
+        LearnerConfig::default(),
+        crate::eval::learner_seed(a.seed, a.fold, 0),
+    );
     let progress = indicatif::ProgressBar::new(0);
     let mut teacher = OracleTeacher::new();
     let data_name = a.out.join("train.jsonl").display().to_string();

@@ -1,0 +1,304 @@
+//! Teach and recall sessions end to end (issue 4): the `marionette` binary against the `hil-sim` binary over
+//! the serial pseudo-terminal and over the SLCAN pseudo-terminal, on the folds `marionette split` writes.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output, Stdio};
+use std::time::{Duration, Instant};
+
+use marionette_host::data::{self, FeatureConfig};
+use marionette_host::eval::{self, EvalConfig};
+use marionette_host::learner::{Learner, LearnerConfig, Memory};
+use marionette_tests::{repo_root, start_hil_sim};
+
+fn marionette() -> Command {
+    let exe = std::env::current_exe().unwrap();
+    let bin = exe
+        .parent()
+        .and_then(Path::parent)
+        .map(|d| d.join("marionette"))
+        .filter(|p| p.is_file());
+    Command::new(bin.expect("the marionette binary beside the tests: run cargo test --workspace"))
+}
+
+fn ok(out: Output, what: &str) -> Output {
+    assert!(
+        out.status.success(),
+        "{what} failed: {}\n{}",
+        out.status,
+        String::from_utf8_lossy(&out.stderr)
+    );
+    out
+}
+
+fn sample() -> PathBuf {
+    repo_root().join("data/dollar1/relational.jsonl")
+}
+
+/// Splits fold `fold` (5 folds, seed 1) into `dir`, as `eval` makes it.
+fn split(dir: &Path, fold: usize) -> (PathBuf, PathBuf) {
+    let (train, test) = (dir.join("train.jsonl"), dir.join("test.jsonl"));
+    ok(
+        marionette()
+            .args([
+                "split",
+                "--folds",
+                "5",
+                "--seed",
+                "1",
+                "--fold",
+                &fold.to_string(),
+            ])
+            .arg("--data")
+            .arg(sample())
+            .arg("--train")
+            .arg(&train)
+            .arg("--test")
+            .arg(&test)
+            .output()
+            .unwrap(),
+        "split",
+    );
+    (train, test)
+}
+
+fn teach(
+    port: &str,
+    can: bool,
+    train: &Path,
+    memory: &Path,
+    fold: usize,
+    extra: &[&str],
+) -> Command {
+    let mut c = marionette();
+    c.args(["teach", "--port", port, "--teacher", "oracle"])
+        .arg("--data")
+        .arg(train)
+        .arg("--memory")
+        .arg(memory)
+        .args(["--seed", &eval::learner_seed(1, fold, 0).to_string()])
+        .args(extra);
+    if can {
+        c.arg("--can");
+    }
+    c
+}
+
+fn recall_json(port: &str, can: bool, test: &Path) -> serde_json::Value {
+    let mut c = marionette();
+    c.args(["recall", "--json", "--port", port])
+        .arg("--data")
+        .arg(test);
+    if can {
+        c.arg("--can");
+    }
+    let out = ok(c.output().unwrap(), "recall");
+    serde_json::from_slice(&out.stdout).expect("recall --json prints one JSON object")
+}
+
+/// Teach then recall through the device; device recall against host recall and against `eval`'s fold.
+fn teach_and_recall(can: bool) {
+    let dir = tempfile::tempdir().unwrap();
+    let fold = 0;
+    let (train, test) = split(dir.path(), fold);
+    let sim = start_hil_sim(&[] as &[&str]);
+    let ep = sim.endpoints();
+    let port = if can {
+        ep.can.display().to_string()
+    } else {
+        ep.serial.display().to_string()
+    };
+    let memory = dir.path().join("memory.json");
+    ok(
+        teach(&port, can, &train, &memory, fold, &[])
+            .output()
+            .unwrap(),
+        "teach",
+    );
+    let r = recall_json(&port, can, &test);
+    let test_demos = data::load(&test).unwrap();
+    assert_eq!(r["demos"], test_demos.len());
+    let accuracy = r["accuracy"].as_f64().unwrap();
+    assert!(r["confusion"]["labels"].is_array() && r["confusion"]["percent"].is_array());
+
+    // Host-side recall with the same memory.
+    let learner = Learner {
+        memory: Memory::load(&memory).unwrap(),
+    };
+    let feats = FeatureConfig::default();
+    let recognised = r["recognised"].as_array().unwrap();
+    let mut same = 0;
+    for (d, rec) in test_demos.iter().zip(recognised) {
+        assert_eq!(rec[0], d.id.as_str());
+        let host = learner
+            .recall(&feats.extract(d))
+            .map(|x| learner.memory.concept(x.concept).unwrap().name.clone());
+        same += usize::from(host.as_deref() == rec[1].as_str());
+    }
+    let agreement = same as f64 / test_demos.len() as f64;
+    assert!(
+        agreement >= 0.99,
+        "device and host recall agree on {same} of {}",
+        test_demos.len()
+    );
+
+    // eval's accuracy on the same fold.
+    let cfg = EvalConfig {
+        folds: 5,
+        seed: 1,
+        learner: LearnerConfig::default(),
+        features: feats,
+        orders: 1,
+        teacher_error: None,
+        baselines: false,
+        threads: 1,
+    };
+    let demos = data::load(&sample()).unwrap();
+    let fr = eval::run_fold(
+        &demos,
+        &cfg,
+        fold,
+        0,
+        0.0,
+        &indicatif::ProgressBar::hidden(),
+    )
+    .unwrap();
+    assert!(
+        (accuracy - fr.accuracy).abs() <= 0.02,
+        "device recall {accuracy} vs eval's fold {}",
+        fr.accuracy
+    );
+    eprintln!(
+        "{}: device {accuracy}, eval {}, agreement {agreement}",
+        if can { "CAN" } else { "serial" },
+        fr.accuracy
+    );
+
+    // Corrupt one prototype in the device's table through the protocol: its guesses must change.
+    let mut mem = learner.memory.clone();
+    let victim = mem
+        .models
+        .iter()
+        .position(|m| m.kind == marionette_host::learner::ModelKind::Prototype)
+        .unwrap();
+    let bad = {
+        let h = &mem.models[victim].hmm;
+        // A model whose every state sits on the gestures' typical displacement: it wins every demo.
+        let states: Vec<_> = h
+            .states()
+            .iter()
+            .map(|g| {
+                marionette_host::hmm::Gaussian::new(vec![0.0, 0.0], nalgebra_identity(50.0))
+                    .unwrap_or_else(|_| g.clone())
+            })
+            .collect();
+        marionette_host::hmm::GaussianHmm::new(
+            h.start().to_vec(),
+            h.trans().to_vec(),
+            states,
+            h.occupancy().to_vec(),
+        )
+        .unwrap()
+    };
+    mem.models[victim].hmm = bad;
+    let corrupt_path = dir.path().join("corrupt.json");
+    mem.save(&corrupt_path).unwrap();
+    let mut c = marionette();
+    c.args(["push", "--port", &port])
+        .arg("--memory")
+        .arg(&corrupt_path);
+    if can {
+        c.arg("--can");
+    }
+    ok(c.output().unwrap(), "push corrupted");
+    let r2 = recall_json(&port, can, &test);
+    let changed = recognised
+        .iter()
+        .zip(r2["recognised"].as_array().unwrap())
+        .filter(|(a, b)| a[1] != b[1])
+        .count();
+    assert!(
+        changed > 0,
+        "a corrupted model on the device changed no guess: the device's scores are not used"
+    );
+    drop(sim);
+}
+
+fn nalgebra_identity(v: f64) -> marionette_host::hmm::CovMatrix {
+    marionette_host::hmm::CovMatrix::identity(2, 2) * v
+}
+
+#[test]
+fn teach_then_recall_over_the_serial_pty() {
+    teach_and_recall(false);
+}
+
+#[test]
+fn teach_then_recall_over_slcan() {
+    teach_and_recall(true);
+}
+
+/// A teach session killed (SIGKILL) at a random demo and resumed ends with the memory of an uninterrupted one.
+#[test]
+fn a_killed_teach_session_resumes_to_the_same_memory() {
+    let dir = tempfile::tempdir().unwrap();
+    let (train, _) = split(dir.path(), 1);
+    let sim = start_hil_sim(&[] as &[&str]);
+    let port = sim.endpoints().serial.display().to_string();
+    let whole = dir.path().join("whole.json");
+    ok(
+        teach(&port, false, &train, &whole, 1, &[])
+            .output()
+            .unwrap(),
+        "uninterrupted teach",
+    );
+
+    // Kill at a demo drawn from the clock (logged, so a failure can be replayed by hand).
+    let cut = 10
+        + (std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .unwrap()
+            .subsec_nanos() as usize
+            % 140);
+    eprintln!("killing the session after {cut} learned demos");
+    let killed = dir.path().join("killed.json");
+    let journal = dir.path().join("killed.json.journal");
+    let mut child = teach(&port, false, &train, &killed, 1, &[])
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let start = Instant::now();
+    loop {
+        let learned = std::fs::read_to_string(&journal)
+            .map(|t| t.matches("\"event\":\"learned\"").count())
+            .unwrap_or(0);
+        if learned >= cut {
+            break;
+        }
+        assert!(
+            child.try_wait().unwrap().is_none(),
+            "the session ended before demo {cut}"
+        );
+        assert!(
+            start.elapsed() < Duration::from_secs(120),
+            "the session is too slow"
+        );
+        std::thread::sleep(Duration::from_millis(2));
+    }
+    child.kill().unwrap(); // SIGKILL
+    child.wait().unwrap();
+    let before = Memory::load(&killed).unwrap().demos_seen;
+    assert!(before < 160, "killed before the end");
+    ok(
+        teach(&port, false, &train, &killed, 1, &["--resume"])
+            .output()
+            .unwrap(),
+        "resumed teach",
+    );
+    assert_eq!(
+        Memory::load(&killed).unwrap(),
+        Memory::load(&whole).unwrap(),
+        "resumed at {before}"
+    );
+    drop(sim);
+}
