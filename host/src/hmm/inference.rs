@@ -142,19 +142,30 @@ pub fn log_likelihood(hmm: &GaussianHmm, x: &Sequence) -> f64 {
     let spans = row_spans(hmm.trans(), n);
     let mut reach: Vec<bool> = hmm.start().iter().map(|&p| p > 0.0).collect();
     let mut next_reach = vec![false; n];
+    // Once every state is reachable it stays so when every state can be entered from some state.
+    let entered = (0..n).all(|j| (0..n).any(|i| hmm.trans()[i * n + j] > 0.0));
+    let mut all = entered && reach.iter().all(|&r| r);
     pred.copy_from_slice(hmm.start());
     let mut ll = 0.0;
     for (t, o) in x.frames().enumerate() {
         if t > 0 {
             predict(alpha, hmm.trans(), &spans, pred);
-            advance_reach(hmm.trans(), &spans, &mut reach, &mut next_reach);
+            if !all {
+                advance_reach(hmm.trans(), &spans, &mut reach, &mut next_reach);
+                all = entered && reach.iter().all(|&r| r);
+            }
         }
         for ((l, g), p) in logb.iter_mut().zip(hmm.states()).zip(pred.iter()) {
             // `step` ignores the densities of states that cannot be occupied.
             *l = if *p > 0.0 { g.log_density(o) } else { 0.0 };
         }
         ll += step(pred, logb, alpha).0;
-        if alpha.iter().zip(&reach).any(|(a, r)| *r && *a == 0.0) {
+        let lost = if all {
+            alpha.contains(&0.0)
+        } else {
+            alpha.iter().zip(&reach).any(|(a, r)| *r && *a == 0.0)
+        };
+        if lost {
             return log_likelihood_log_domain(hmm, x);
         }
     }
