@@ -70,6 +70,23 @@ pub struct Args {
     /// boot what survived.
     #[arg(long, value_name = "N")]
     pub power_cut_after: Option<usize>,
+    /// The plant's geometry and physics (JSON; default: the built-in `hil-sim/plant.json`).
+    #[arg(long, value_name = "FILE")]
+    pub plant: Option<PathBuf>,
+    /// Run the plant and make PATH a Unix socket streaming the camera: one `t_ms x y` line per frame.
+    #[arg(long, value_name = "PATH")]
+    pub camera: Option<PathBuf>,
+    /// Write an SVG of the frame, strings and hand settled at `--pose` to FILE, then exit.
+    #[arg(long, value_name = "FILE")]
+    pub plant_svg: Option<PathBuf>,
+    /// The 8 pulse widths (µs, comma-separated) of the `--plant-svg` picture.
+    #[arg(
+        long,
+        value_name = "US,...",
+        value_delimiter = ',',
+        default_value = "1500,1500,1500,1500,1500,1500,1500,1500"
+    )]
+    pub pose: Vec<u16>,
 }
 
 fn parse_id(s: &str) -> Result<u32, String> {
@@ -112,6 +129,12 @@ impl Args {
                 power_cut_after: self.power_cut_after,
                 ..SimConfig::default()
             },
+            plant: self
+                .plant
+                .as_deref()
+                .map(crate::plant::PlantConfig::load)
+                .transpose()?,
+            camera: self.camera.clone(),
             serial_link: self.serial.clone(),
             pwm_log: self.pwm_log.clone(),
             can_link: self.can.clone(),
@@ -146,6 +169,9 @@ pub fn main() -> ExitCode {
 /// Starts the emulator, prints `ready`, waits for SIGINT or SIGTERM, shuts down.
 pub fn run(args: Args) -> anyhow::Result<()> {
     let config = args.config()?;
+    if let Some(path) = &args.plant_svg {
+        return write_plant_svg(&args, config.plant, path);
+    }
     // Blocked before any thread starts, so every thread inherits the mask and sigwait gets them.
     let mut signals = SigSet::empty();
     signals.add(Signal::SIGINT);
@@ -167,6 +193,22 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         .shutdown()
         .with_context(|| format!("flushing flash file {}", flash.display()))?;
     Ok(())
+}
+
+fn write_plant_svg(
+    args: &Args,
+    plant: Option<crate::plant::PlantConfig>,
+    path: &std::path::Path,
+) -> anyhow::Result<()> {
+    let pose: [u16; marionette_firmware::CHANNELS] = args
+        .pose
+        .as_slice()
+        .try_into()
+        .map_err(|_| anyhow::anyhow!("--pose takes 8 pulse widths, got {}", args.pose.len()))?;
+    let config = plant.unwrap_or_else(crate::plant::PlantConfig::default_config);
+    let plant = crate::plant::Plant::settled(config, &pose);
+    std::fs::write(path, crate::plant_svg::plant_svg(&plant))
+        .with_context(|| format!("writing the plant picture {}", path.display()))
 }
 
 /// Reports a power cut on stdout (an event line) and stderr.

@@ -36,6 +36,10 @@ pub struct EmulatorConfig {
     pub serial_faults: FaultConfig,
     /// Append every PWM change to this file (`t_us channel pulse_us` lines).
     pub pwm_log: Option<PathBuf>,
+    /// Run this plant, driven by the PWM outputs (it runs when `camera` is set; default geometry then).
+    pub plant: Option<crate::plant::PlantConfig>,
+    /// Make this path a Unix socket streaming the camera's frames (`t_ms x y` lines).
+    pub camera: Option<PathBuf>,
 }
 
 /// Why the emulator could not start.
@@ -58,6 +62,14 @@ pub enum StartError {
         /// What failed.
         source: io::Error,
     },
+    /// The camera socket could not be made.
+    #[error("camera socket {path}: {source}")]
+    Camera {
+        /// The socket path.
+        path: PathBuf,
+        /// What failed.
+        source: io::Error,
+    },
     /// A link thread could not be started.
     #[error("starting the {0} link thread: {1}")]
     Thread(&'static str, io::Error),
@@ -69,6 +81,7 @@ pub struct Emulator {
     stop: Arc<AtomicBool>,
     threads: Vec<(&'static str, JoinHandle<io::Result<()>>)>,
     endpoints: Endpoints,
+    plant: Option<crate::plant_loop::SharedPlant>,
     _temp_flash: Option<tempfile::TempPath>,
 }
 
@@ -102,6 +115,7 @@ impl Emulator {
             stop: Arc::default(),
             threads: Vec::new(),
             endpoints,
+            plant: None,
             _temp_flash: temp_flash,
         };
         let mut runner = SerialRunner::new(config.serial_faults);
@@ -115,7 +129,48 @@ impl Emulator {
         if let Some(path) = &config.pwm_log {
             emulator.log_pwm(path)?;
         }
+        if config.plant.is_some() || config.camera.is_some() {
+            let plant = config
+                .plant
+                .clone()
+                .unwrap_or_else(crate::plant::PlantConfig::default_config);
+            emulator.run_plant(plant, config.camera.as_deref())?;
+        }
         Ok(emulator)
+    }
+
+    fn run_plant(
+        &mut self,
+        config: crate::plant::PlantConfig,
+        camera: Option<&std::path::Path>,
+    ) -> Result<(), StartError> {
+        use crate::plant_loop::{self, CameraSocket};
+        let socket = camera
+            .map(|path| {
+                CameraSocket::bind(path).map_err(|source| StartError::Camera {
+                    path: path.to_owned(),
+                    source,
+                })
+            })
+            .transpose()?;
+        let pwm = lock(&self.device).pwm().clone();
+        let plant = Arc::new(std::sync::Mutex::new(crate::plant::Plant::new(config)));
+        self.plant = Some(plant.clone());
+        let (stop, start) = (self.stop.clone(), std::time::Instant::now());
+        let handle = std::thread::Builder::new()
+            .name("hil-sim-plant".into())
+            .spawn(move || {
+                plant_loop::run(plant, pwm, socket, start, stop);
+                Ok(())
+            })
+            .map_err(|e| StartError::Thread("plant", e))?;
+        self.threads.push(("plant", handle));
+        Ok(())
+    }
+
+    /// The plant, when one runs.
+    pub fn plant(&self) -> Option<&crate::plant_loop::SharedPlant> {
+        self.plant.as_ref()
     }
 
     fn log_pwm(&mut self, path: &std::path::Path) -> Result<(), StartError> {

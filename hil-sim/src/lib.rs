@@ -1,6 +1,7 @@
 #![doc = include_str!("../README.md")]
 #![deny(missing_docs)]
 
+pub mod camera;
 pub mod can_adapter;
 pub mod cli;
 pub mod clock;
@@ -9,6 +10,9 @@ pub mod emulator;
 pub mod faults;
 pub mod flash;
 pub mod in_process;
+pub mod plant;
+pub mod plant_loop;
+pub mod plant_svg;
 pub mod port;
 pub mod process;
 pub mod pty;
@@ -23,6 +27,7 @@ pub use emulator::{Emulator, EmulatorConfig, StartError};
 pub use faults::{FaultConfig, FaultDirection};
 pub use flash::{Power, SimFlash};
 pub use in_process::InProcessSim;
+pub use plant::{Plant, PlantConfig};
 pub use port::{duplex, BytePort, MemoryPort};
 pub use process::{HilSimProcess, ProcessError, READY_TIMEOUT};
 pub use pwm::{PwmEvent, PwmLog, RecordingPwm};

@@ -1,0 +1,175 @@
+//! The plant in real time: a thread integrates the plant up to the wall clock, commanding the servos with
+//! the pulse widths the firmware's player last put on the PWM outputs, and streams camera frames to the
+//! clients of a Unix socket.
+
+use std::io::{self, ErrorKind, Write};
+use std::os::unix::net::{UnixListener, UnixStream};
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+use crate::camera::{format_frame, Camera};
+use crate::plant::{Plant, PlantConfig};
+use crate::pwm::RecordingPwm;
+
+/// How long the thread sleeps between catch-ups (the plant still steps at its own fixed rate).
+pub const PLANT_PERIOD: Duration = Duration::from_millis(2);
+
+/// The camera's Unix socket: removed when dropped.
+pub struct CameraSocket {
+    listener: UnixListener,
+    path: PathBuf,
+    clients: Vec<UnixStream>,
+}
+
+impl CameraSocket {
+    /// Binds `path` (a stale socket there is replaced; any other file is an error).
+    pub fn bind(path: &Path) -> io::Result<Self> {
+        use std::os::unix::fs::FileTypeExt;
+        if let Ok(meta) = std::fs::symlink_metadata(path) {
+            if !meta.file_type().is_socket() {
+                return Err(io::Error::new(
+                    ErrorKind::AlreadyExists,
+                    format!("{} exists and is not a socket", path.display()),
+                ));
+            }
+            std::fs::remove_file(path)?;
+        }
+        let listener = UnixListener::bind(path)?;
+        listener.set_nonblocking(true)?;
+        Ok(Self {
+            listener,
+            path: path.to_owned(),
+            clients: Vec::new(),
+        })
+    }
+
+    /// Sends one line to every client, taking in new ones first; clients that fail are dropped.
+    pub fn broadcast(&mut self, line: &str) {
+        while let Ok((stream, _)) = self.listener.accept() {
+            // A short write timeout: a client that does not read must not stall the plant.
+            let _ = stream.set_write_timeout(Some(Duration::from_millis(5)));
+            self.clients.push(stream);
+        }
+        let bytes = format!("{line}\n");
+        self.clients
+            .retain_mut(|c| c.write_all(bytes.as_bytes()).is_ok());
+    }
+}
+
+impl Drop for CameraSocket {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_file(&self.path);
+    }
+}
+
+/// The plant as the emulator runs it, shared with whoever wants to look (tests, pictures).
+pub type SharedPlant = Arc<Mutex<Plant>>;
+
+/// Runs the plant until `stop`: integrates to real time from `start`, reads the PWM outputs, emits
+/// camera frames at the camera's rate.
+pub fn run(
+    plant: SharedPlant,
+    pwm: RecordingPwm,
+    mut socket: Option<CameraSocket>,
+    start: Instant,
+    stop: Arc<AtomicBool>,
+) {
+    let config: PlantConfig = plant
+        .lock()
+        .unwrap_or_else(|e| e.into_inner())
+        .config()
+        .clone();
+    let mut camera = Camera::new(config.camera.clone());
+    let frame_s = 1.0 / config.camera.fps;
+    let mut next_frame_s = 0.0;
+    while !stop.load(Ordering::SeqCst) {
+        std::thread::sleep(PLANT_PERIOD);
+        let now_s = start.elapsed().as_secs_f64();
+        let pulses = pwm.log().current;
+        let mut p = plant.lock().unwrap_or_else(|e| e.into_inner());
+        p.command(&pulses);
+        while p.t_s + p.dt() <= now_s {
+            p.step();
+            if p.t_s >= next_frame_s {
+                next_frame_s += frame_s;
+                if let (Some(s), Some(xy)) = (socket.as_mut(), camera.observe(p.pos)) {
+                    s.broadcast(&format_frame((p.t_s * 1000.0).round() as u64, xy));
+                }
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::clock::SimClock;
+    use marionette_firmware::player::SERVO_FRAME_US;
+    use marionette_firmware::{Clock, Player, PlayerConfig, CHANNELS};
+    use marionette_protocol::table::{motor_table, MotorTable, ProgramSpec};
+
+    #[test]
+    fn the_player_to_plant_path_respects_the_servo_limits() {
+        // A program that asks for far more than the device allows: beyond the range, in one jump.
+        let keyframes = [[2500u16; CHANNELS], [500; CHANNELS], [2500; CHANNELS]];
+        let table = motor_table(&[ProgramSpec {
+            concept_id: 3,
+            frame_rate_hz: 2,
+            keyframes: &keyframes,
+        }])
+        .unwrap();
+        let table = MotorTable::parse(&table).unwrap();
+        let limits = PlayerConfig::DEFAULT.channels[0];
+        let clock = SimClock::manual();
+        let mut pwm = RecordingPwm::new(clock.clone());
+        let mut player = Player::new(PlayerConfig::DEFAULT);
+        let mut plant = Plant::new(PlantConfig::default_config());
+        player.play(3, 0);
+        let mut last = [limits.rest_us; CHANNELS];
+        for _ in 0..(3 * 50) {
+            player.tick(table.find(3), clock.now_us(), clock.now_us(), &mut pwm);
+            let now = pwm.log().current;
+            for c in 0..CHANNELS {
+                assert!((limits.min_us..=limits.max_us).contains(&now[c]), "{now:?}");
+                assert!(
+                    now[c].abs_diff(last[c]) <= limits.max_step_us,
+                    "{last:?} -> {now:?}"
+                );
+            }
+            last = now;
+            plant.command(&now);
+            plant.run_for(SERVO_FRAME_US as f64 / 1e6);
+            clock.advance(SERVO_FRAME_US);
+            for c in 0..CHANNELS {
+                // The servo itself never leaves the range, so neither does the string's length.
+                let (lo, hi) = (limits.min_us as f64, limits.max_us as f64);
+                assert!((lo..=hi).contains(&plant.servo_us[c]), "servo {c}");
+                let len = plant.string_length(c, plant.servo_us[c]);
+                assert!(len >= plant.string_length(c, hi) && len <= plant.string_length(c, lo));
+            }
+        }
+        // It did move: up to the limit and back down.
+        assert!(pwm.log().events.iter().any(|e| e.pulse_us == limits.max_us));
+    }
+
+    #[test]
+    fn the_camera_socket_streams_lines_and_refuses_to_replace_a_file() {
+        use std::io::{BufRead, BufReader};
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("cam");
+        let mut socket = CameraSocket::bind(&path).unwrap();
+        let client = UnixStream::connect(&path).unwrap();
+        socket.broadcast("33 320.0 240.0");
+        let mut line = String::new();
+        BufReader::new(client).read_line(&mut line).unwrap();
+        assert_eq!(line, "33 320.0 240.0\n");
+        drop(socket);
+        assert!(!path.exists(), "the socket is removed when dropped");
+        let file = dir.path().join("plain");
+        std::fs::write(&file, "x").unwrap();
+        let e = CameraSocket::bind(&file).err().unwrap().to_string();
+        assert!(e.contains("plain") && e.contains("not a socket"), "{e}");
+    }
+}
