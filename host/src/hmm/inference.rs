@@ -108,23 +108,55 @@ pub(crate) fn predict(alpha: &[f64], trans: &[f64], spans: &[(usize, usize)], pr
     }
 }
 
-/// The states reachable at the next frame from those reachable now (structurally, by non-zero transitions).
-fn advance_reach(
-    trans: &[f64],
-    spans: &[(usize, usize)],
-    reach: &mut Vec<bool>,
-    next: &mut Vec<bool>,
-) {
-    let n = reach.len();
-    next.iter_mut().for_each(|r| *r = false);
-    for (i, &(lo, hi)) in spans.iter().enumerate() {
-        if reach[i] {
-            for j in lo..hi {
-                next[j] |= trans[i * n + j] > 0.0;
-            }
+/// Which states can be occupied at the current frame (structurally, by non-zero probabilities), so that a
+/// scaled pass can tell a state whose share underflowed to 0 from one that cannot be reached.
+struct Reach {
+    now: Vec<bool>,
+    next: Vec<bool>,
+    /// Every state can be entered from some state, so once all are reachable they stay so.
+    entered: bool,
+    all: bool,
+}
+
+impl Reach {
+    fn new(hmm: &GaussianHmm) -> Self {
+        let n = hmm.n_states();
+        let now: Vec<bool> = hmm.start().iter().map(|&p| p > 0.0).collect();
+        let entered = (0..n).all(|j| (0..n).any(|i| hmm.trans()[i * n + j] > 0.0));
+        let all = entered && now.iter().all(|&r| r);
+        Reach {
+            next: vec![false; n],
+            now,
+            entered,
+            all,
         }
     }
-    std::mem::swap(reach, next);
+
+    fn advance(&mut self, trans: &[f64], spans: &[(usize, usize)]) {
+        if self.all {
+            return;
+        }
+        let n = self.now.len();
+        self.next.iter_mut().for_each(|r| *r = false);
+        for (i, &(lo, hi)) in spans.iter().enumerate() {
+            if self.now[i] {
+                for j in lo..hi {
+                    self.next[j] |= trans[i * n + j] > 0.0;
+                }
+            }
+        }
+        std::mem::swap(&mut self.now, &mut self.next);
+        self.all = self.entered && self.now.iter().all(|&r| r);
+    }
+
+    /// A reachable state whose forward variable is exactly 0: its paths were lost to underflow.
+    fn lost(&self, alpha: &[f64]) -> bool {
+        if self.all {
+            alpha.contains(&0.0)
+        } else {
+            alpha.iter().zip(&self.now).any(|(a, r)| *r && *a == 0.0)
+        }
+    }
 }
 
 /// `log P(x | λ)` without storing the forward variables (the scoring hot path). An empty sequence has
@@ -140,32 +172,20 @@ pub fn log_likelihood(hmm: &GaussianHmm, x: &Sequence) -> f64 {
     let (alpha, rest) = buf.split_at_mut(n);
     let (pred, logb) = rest.split_at_mut(n);
     let spans = row_spans(hmm.trans(), n);
-    let mut reach: Vec<bool> = hmm.start().iter().map(|&p| p > 0.0).collect();
-    let mut next_reach = vec![false; n];
-    // Once every state is reachable it stays so when every state can be entered from some state.
-    let entered = (0..n).all(|j| (0..n).any(|i| hmm.trans()[i * n + j] > 0.0));
-    let mut all = entered && reach.iter().all(|&r| r);
+    let mut reach = Reach::new(hmm);
     pred.copy_from_slice(hmm.start());
     let mut ll = 0.0;
     for (t, o) in x.frames().enumerate() {
         if t > 0 {
             predict(alpha, hmm.trans(), &spans, pred);
-            if !all {
-                advance_reach(hmm.trans(), &spans, &mut reach, &mut next_reach);
-                all = entered && reach.iter().all(|&r| r);
-            }
+            reach.advance(hmm.trans(), &spans);
         }
         for ((l, g), p) in logb.iter_mut().zip(hmm.states()).zip(pred.iter()) {
             // `step` ignores the densities of states that cannot be occupied.
             *l = if *p > 0.0 { g.log_density(o) } else { 0.0 };
         }
         ll += step(pred, logb, alpha).0;
-        let lost = if all {
-            alpha.contains(&0.0)
-        } else {
-            alpha.iter().zip(&reach).any(|(a, r)| *r && *a == 0.0)
-        };
-        if lost {
+        if reach.lost(alpha) {
             return log_likelihood_log_domain(hmm, x);
         }
     }
@@ -229,14 +249,13 @@ pub fn forward(hmm: &GaussianHmm, x: &Sequence) -> Forward {
     let mut shift = Vec::with_capacity(t_len);
     let mut pred = hmm.start().to_vec();
     let spans = row_spans(hmm.trans(), n);
-    let mut reach: Vec<bool> = hmm.start().iter().map(|&p| p > 0.0).collect();
-    let mut next_reach = vec![false; n];
+    let mut reach = Reach::new(hmm);
     let mut exact = true;
     for t in 0..t_len {
         if t > 0 {
             let (done, _) = alpha.split_at(t * n);
             predict(&done[(t - 1) * n..], hmm.trans(), &spans, &mut pred);
-            advance_reach(hmm.trans(), &spans, &mut reach, &mut next_reach);
+            reach.advance(hmm.trans(), &spans);
         }
         let o = x.frame(t);
         let lb = &mut log_b[t * n..(t + 1) * n];
@@ -278,7 +297,7 @@ pub fn forward(hmm: &GaussianHmm, x: &Sequence) -> Forward {
         }
         let inv = 1.0 / c;
         a.iter_mut().for_each(|v| *v *= inv);
-        exact &= !a.iter().zip(&reach).any(|(a, r)| *r && *a == 0.0);
+        exact &= !reach.lost(a);
         log_scale.push(m + c.ln());
         shift.push(m);
     }
