@@ -14,3 +14,4 @@ pub mod learner;
 pub mod link;
 pub mod tables;
 pub mod teach;
+pub mod vision;

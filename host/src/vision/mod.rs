@@ -1,0 +1,39 @@
+//! The robot's eyes (paper section 5.1): video input, a saliency-based hand detector (Itti, Koch and
+//! Niebur 1998), a Kalman tracker, and a renderer of test videos with known ground truth.
+//!
+//! `video` reads YUV4MPEG2 and PNG folders; `pyramid` builds Gaussian pyramids; `saliency` is the
+//! attention model; `kalman` the constant-velocity filter; `track` turns detections into trajectories
+//! (and splits them at rests); `render` draws cluttered test videos of real trajectories.
+
+pub mod check;
+pub mod cli;
+pub mod kalman;
+pub mod pyramid;
+pub mod render;
+pub mod saliency;
+pub mod track;
+pub mod video;
+
+use std::path::{Path, PathBuf};
+
+/// A problem with a video, naming the file and, when it has one, the frame (0-based).
+#[derive(Debug, thiserror::Error)]
+#[error("{}{}: {what}", path.display(), frame.map(|f| format!(": frame {f}")).unwrap_or_default())]
+pub struct VideoError {
+    /// The file or folder.
+    pub path: PathBuf,
+    /// The frame, when the problem has one.
+    pub frame: Option<usize>,
+    /// What is wrong.
+    pub what: String,
+}
+
+impl VideoError {
+    pub(crate) fn new(path: &Path, frame: Option<usize>, what: impl Into<String>) -> Self {
+        VideoError {
+            path: path.to_path_buf(),
+            frame,
+            what: what.into(),
+        }
+    }
+}
