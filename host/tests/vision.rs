@@ -120,7 +120,7 @@ fn a_truncated_video_is_reported_with_its_file_and_frame() {
     let bytes = y4m_of(&demos[0], 1);
     let frame_len = 6 + 640 * 480 * 3 / 2;
     let header = bytes.len() % frame_len;
-    // Cut inside frame 2's Cr plane, then inside frame 3's header.
+    // Cut inside frame 2's Cb plane, then inside frame 3's header.
     for (cut, frame, what) in [
         (
             header + 2 * frame_len + 6 + 640 * 480 + 1000,
