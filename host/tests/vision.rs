@@ -106,6 +106,38 @@ fn gating_rejects_an_injected_outlier() {
     assert!(k.mahalanobis2([150.0, 240.0]) < 1.0);
 }
 
+#[test]
+fn a_start_on_a_distractor_is_dropped_and_the_hand_recovered_backwards() {
+    // Frame 0 shows only a still distractor; from frame 1 the hand (moving right) outshines it 2:1.
+    let mut t = Tracker::new(TrackerConfig::default());
+    let peak = |x: f64, y: f64, value: f64| Peak { x, y, value };
+    let hand = |k: usize| (100.0 + 6.0 * k as f64, 200.0);
+    for k in 0..20 {
+        let d = peak(500.0, 400.0, if k == 0 { 1.0 } else { 0.5 });
+        let peaks = if k == 0 {
+            vec![d]
+        } else {
+            vec![peak(hand(k).0, hand(k).1, 1.0), d]
+        };
+        t.push_peaks(peaks, k as f64 * 1000.0 / 30.0);
+    }
+    let info = video::VideoInfo {
+        width: 640,
+        height: 480,
+        fps: 30.0,
+    };
+    let track = t.finish(info);
+    assert_eq!(track.restarts, 1);
+    for (k, p) in track.points.iter().enumerate().skip(1) {
+        let (x, y) = hand(k);
+        assert!(
+            (p.x - x).abs() < 2.0 && (p.y - y).abs() < 2.0,
+            "frame {k}: {p:?}"
+        );
+        assert!(p.detected);
+    }
+}
+
 fn y4m_of(demo: &Demo, seed: u64) -> Vec<u8> {
     let cfg = RenderConfig {
         seed,

@@ -406,6 +406,7 @@ pub fn render(demos: &[&Demo], cfg: &RenderConfig, mut frame: impl FnMut(&[u8]))
     let mut state: u64 = rng.gen::<u64>() | 1;
     let mut canvas = vec![[0.0f32; 3]; w * h];
     let mut out = vec![0u8; 3 * w * h];
+    let mut column_gain = vec![0.0f32; w];
     let mut truth = Vec::with_capacity(n);
     let gestures = chain
         .iter()
@@ -434,18 +435,19 @@ pub fn render(demos: &[&Demo], cfg: &RenderConfig, mut frame: impl FnMut(&[u8]))
         }
         hand.draw(&mut canvas, w, h, x, y);
         let gain = g0 + (g1 - g0) * (k as f32 / (n.max(2) - 1) as f32);
-        for yy in 0..h {
-            for xx in 0..w {
-                let i = yy * w + xx;
-                let gx = gain * (0.9 + 0.2 * xx as f32 / w as f32);
+        for (gx, x) in column_gain.iter_mut().zip(0..) {
+            *gx = gain * (0.9 + 0.2 * x as f32 / w as f32);
+        }
+        for (px, o) in canvas.chunks_exact(w).zip(out.chunks_exact_mut(3 * w)) {
+            for ((c, o), gx) in px.iter().zip(o.chunks_exact_mut(3)).zip(&column_gain) {
                 // xorshift64: three 12-bit table indices per step.
                 state ^= state << 13;
                 state ^= state >> 7;
                 state ^= state << 17;
-                let c = canvas[i];
                 for ch in 0..3 {
                     let noise = table[((state >> (12 * ch)) & 4095) as usize];
-                    out[3 * i + ch] = (c[ch] * gx + noise).round().clamp(0.0, 255.0) as u8;
+                    // `as u8` saturates: below 0 is 0, above 255 is 255; + 0.5 rounds.
+                    o[ch] = (c[ch] * gx + noise + 0.5) as u8;
                 }
             }
         }

@@ -127,7 +127,8 @@ pub struct Saliency {
     orient: [Pyramid; 4],
     cs: Image,
     acc: Image,
-    channel: Image,
+    orient_sum: Image,
+    small: Image,
     /// The saliency map of the last frame, at the downsampled size.
     pub map: Image,
     work: Image,
@@ -254,6 +255,12 @@ impl Saliency {
         if total <= 0.0 {
             return;
         }
+        // Maps are combined at the finest centre level (Itti's level 4), and only the result is brought
+        // up to the downsampled frame's size for locating peaks.
+        let c0 = self.cfg.centres.iter().min().copied().unwrap_or(0);
+        let (w, h) = (self.intensity.levels[c0].w, self.intensity.levels[c0].h);
+        self.small.resize(w, h);
+        self.small.data.fill(0.0);
         if wt.intensity > 0.0 {
             self.acc_reset(w, h);
             self.channel_of(Which::Intensity, f32::abs);
@@ -275,15 +282,17 @@ impl Saliency {
                     oriented(src, t, &mut p.levels[k]);
                 }
             }
-            self.channel.resize(w, h);
-            let mut o_sum = Image::new(w, h);
+            let mut o_sum = std::mem::take(&mut self.orient_sum);
+            o_sum.resize(w, h);
+            o_sum.data.fill(0.0);
             for t in 0..4 {
                 self.acc_reset(w, h);
                 self.channel_of(Which::Orient(t), f32::abs);
                 normalize(&mut self.acc);
                 add_resampled(&mut o_sum, &self.acc, 0, 1.0);
             }
-            self.acc = o_sum;
+            std::mem::swap(&mut self.acc, &mut o_sum);
+            self.orient_sum = o_sum;
             self.add_channel(wt.orientation / total);
         }
         if wt.skin > 0.0 {
@@ -293,6 +302,7 @@ impl Saliency {
             self.channel_of(Which::Skin, |d| d.max(0.0));
             self.add_channel(wt.skin / total);
         }
+        add_resampled(&mut self.map, &self.small, c0, 1.0);
     }
 
     fn acc_reset(&mut self, w: usize, h: usize) {
@@ -309,6 +319,7 @@ impl Saliency {
             Which::Skin => &self.skin,
             Which::Orient(t) => &self.orient[t],
         };
+        let c0 = self.cfg.centres.iter().min().copied().unwrap_or(0);
         for &c in &self.cfg.centres {
             for &d in &self.cfg.deltas {
                 let s = c + d;
@@ -317,15 +328,15 @@ impl Saliency {
                 }
                 centre_surround(p, c, s, f, &mut self.cs);
                 normalize(&mut self.cs);
-                add_resampled(&mut self.acc, &self.cs, c, 1.0);
+                add_resampled(&mut self.acc, &self.cs, c - c0, 1.0);
             }
         }
     }
 
-    /// `map += k N(acc)`.
+    /// `small += k N(acc)`.
     fn add_channel(&mut self, k: f32) {
         normalize(&mut self.acc);
-        for (m, a) in self.map.data.iter_mut().zip(&self.acc.data) {
+        for (m, a) in self.small.data.iter_mut().zip(&self.acc.data) {
             *m += k * a;
         }
     }

@@ -1,8 +1,10 @@
 //! From detections to a hand trajectory: per frame, the salient locations are offered to a constant-
-//! velocity Kalman filter, which takes the one nearest its prediction inside the gate, coasts when none is
-//! inside, and restarts at the most salient location after too long without one. Offline, the run is then
-//! smoothed (Rauch-Tung-Striebel), which removes the filter's lag on curves. `split` cuts a continuous
-//! track into gestures at the pauses where the hand rests.
+//! velocity Kalman filter, which takes the one nearest its prediction inside the gate and coasts when none
+//! is inside. It restarts at the most salient location after too long without one, or when what it follows
+//! has stayed much weaker than the frame's most salient location (a start on a distractor). Offline, each
+//! restart's track is followed backwards over the frames before it, and the final associations are
+//! filtered again and smoothed (Rauch-Tung-Striebel), which removes the filter's lag on curves. `split`
+//! cuts a continuous track into gestures at the pauses where the hand rests.
 
 use serde::{Deserialize, Serialize};
 

@@ -8,6 +8,7 @@ use std::fs::File;
 use std::io::{BufRead, BufReader, Write};
 use std::path::{Path, PathBuf};
 
+pub use super::png_folder::{read_png, write_png, PngFolder};
 use super::pyramid::RgbImage;
 use super::VideoError;
 
@@ -401,19 +402,20 @@ impl<W: Write> Y4mWriter<W> {
         yp.resize(w * h, 0);
         up.resize(w * h / 4, 0);
         vp.resize(w * h / 4, 0);
+        for (i, p) in rgb.chunks_exact(3).enumerate() {
+            yp[i] = (0.299 * p[0] as f32 + 0.587 * p[1] as f32 + 0.114 * p[2] as f32 + 0.5) as u8;
+        }
+        // Chroma is linear in RGB: convert each 2x2 block's mean colour.
         for cy in 0..h / 2 {
             for cx in 0..w / 2 {
-                let (mut su, mut sv) = (0.0, 0.0);
+                let mut m = [0u32; 3];
                 for (dx, dy) in [(0, 0), (1, 0), (0, 1), (1, 1)] {
-                    let i = (2 * cy + dy) * w + 2 * cx + dx;
-                    let p = &rgb[3 * i..3 * i + 3];
-                    let [y, u, v] = rgb_to_yuv(p[0] as f32, p[1] as f32, p[2] as f32);
-                    yp[i] = (y + 0.5) as u8;
-                    su += u;
-                    sv += v;
+                    let i = 3 * ((2 * cy + dy) * w + 2 * cx + dx);
+                    (0..3).for_each(|k| m[k] += rgb[i + k] as u32);
                 }
-                up[cy * (w / 2) + cx] = (su / 4.0 + 0.5).clamp(0.0, 255.0) as u8;
-                vp[cy * (w / 2) + cx] = (sv / 4.0 + 0.5).clamp(0.0, 255.0) as u8;
+                let [_, u, v] = rgb_to_yuv(m[0] as f32 / 4.0, m[1] as f32 / 4.0, m[2] as f32 / 4.0);
+                up[cy * (w / 2) + cx] = (u + 0.5) as u8;
+                vp[cy * (w / 2) + cx] = (v + 0.5) as u8;
             }
         }
         self.out.write_all(b"FRAME\n")?;
@@ -428,145 +430,4 @@ impl<W: Write> Y4mWriter<W> {
         self.out.flush()?;
         Ok(self.out)
     }
-}
-
-/// A folder of PNG frames, taken in the order of the number in their names (`frame_0001.png`, `12.png`).
-pub struct PngFolder {
-    files: Vec<PathBuf>,
-    next: usize,
-    info: VideoInfo,
-}
-
-impl PngFolder {
-    /// Lists the folder's `*.png` files; the first frame fixes the size.
-    pub fn open(dir: &Path, fps: f64) -> Result<Self, VideoError> {
-        if !(fps > 0.0 && fps.is_finite()) {
-            return Err(VideoError::new(
-                dir,
-                None,
-                format!("frame rate must be positive, got {fps}"),
-            ));
-        }
-        let entries =
-            std::fs::read_dir(dir).map_err(|e| VideoError::new(dir, None, e.to_string()))?;
-        let mut files = Vec::new();
-        for e in entries {
-            let p = e
-                .map_err(|e| VideoError::new(dir, None, e.to_string()))?
-                .path();
-            if p.extension().is_some_and(|x| x.eq_ignore_ascii_case("png")) {
-                let stem = p
-                    .file_stem()
-                    .map(|s| s.to_string_lossy().into_owned())
-                    .unwrap_or_default();
-                let digits: String = stem.chars().filter(|c| c.is_ascii_digit()).collect();
-                let num = digits.parse::<u64>().map_err(|_| {
-                    VideoError::new(
-                        &p,
-                        None,
-                        "a frame's file name needs a number (e.g. frame_0001.png)",
-                    )
-                })?;
-                files.push((num, p));
-            }
-        }
-        files.sort();
-        if let Some(w) = files.windows(2).find(|w| w[0].0 == w[1].0) {
-            return Err(VideoError::new(
-                &w[1].1,
-                None,
-                format!("frame number {} is used twice", w[0].0),
-            ));
-        }
-        let files: Vec<PathBuf> = files.into_iter().map(|(_, p)| p).collect();
-        let first = files
-            .first()
-            .ok_or_else(|| VideoError::new(dir, None, "no PNG frames in the folder"))?;
-        let f = read_png(first, 0)?;
-        Ok(PngFolder {
-            info: VideoInfo {
-                width: f.width,
-                height: f.height,
-                fps,
-            },
-            files,
-            next: 0,
-        })
-    }
-}
-
-impl VideoSource for PngFolder {
-    fn info(&self) -> &VideoInfo {
-        &self.info
-    }
-
-    fn read_frame(&mut self, frame: &mut Frame) -> Result<bool, VideoError> {
-        let Some(path) = self.files.get(self.next) else {
-            return Ok(false);
-        };
-        let f = read_png(path, self.next)?;
-        if (f.width, f.height) != (self.info.width, self.info.height) {
-            return Err(VideoError::new(
-                path,
-                Some(self.next),
-                format!(
-                    "frame is {}x{}, the first frame is {}x{}",
-                    f.width, f.height, self.info.width, self.info.height
-                ),
-            ));
-        }
-        *frame = f;
-        self.next += 1;
-        Ok(true)
-    }
-}
-
-/// Decodes one PNG (any bit depth and colour type) to 8-bit RGB.
-pub fn read_png(path: &Path, index: usize) -> Result<Frame, VideoError> {
-    let err = |what: String| VideoError::new(path, Some(index), what);
-    let file = File::open(path).map_err(|e| err(e.to_string()))?;
-    let mut dec = png::Decoder::new(BufReader::new(file));
-    dec.set_transformations(png::Transformations::normalize_to_color8());
-    let mut reader = dec.read_info().map_err(|e| err(e.to_string()))?;
-    let size = reader
-        .output_buffer_size()
-        .ok_or_else(|| err("image too large".into()))?;
-    let mut buf = vec![0; size];
-    let out = reader
-        .next_frame(&mut buf)
-        .map_err(|e| err(e.to_string()))?;
-    let (w, h) = (out.width as usize, out.height as usize);
-    let ch = match out.color_type {
-        png::ColorType::Grayscale => 1,
-        png::ColorType::GrayscaleAlpha => 2,
-        png::ColorType::Rgb => 3,
-        png::ColorType::Rgba => 4,
-        png::ColorType::Indexed => return Err(err("palette was not expanded".into())),
-    };
-    let mut rgb = Vec::with_capacity(w * h * 3);
-    for row in buf.chunks_exact(out.line_size).take(h) {
-        for p in row[..w * ch].chunks_exact(ch) {
-            match ch {
-                1 | 2 => rgb.extend_from_slice(&[p[0]; 3]),
-                _ => rgb.extend_from_slice(&p[..3]),
-            }
-        }
-    }
-    Ok(Frame {
-        width: w,
-        height: h,
-        pixels: Pixels::Rgb(rgb),
-    })
-}
-
-/// Writes an interleaved RGB image as an 8-bit PNG (used by tests and for inspecting renders).
-pub fn write_png(path: &Path, width: usize, height: usize, rgb: &[u8]) -> Result<(), VideoError> {
-    let err = |what: String| VideoError::new(path, None, what);
-    let file = File::create(path).map_err(|e| err(e.to_string()))?;
-    let mut enc = png::Encoder::new(std::io::BufWriter::new(file), width as u32, height as u32);
-    enc.set_color(png::ColorType::Rgb);
-    enc.set_depth(png::BitDepth::Eight);
-    let mut w = enc.write_header().map_err(|e| err(e.to_string()))?;
-    w.write_image_data(rgb).map_err(|e| err(e.to_string()))?;
-    w.finish().map_err(|e| err(e.to_string()))
 }
