@@ -91,6 +91,17 @@ fn main() -> anyhow::Result<()> {
     let bar = ProgressBar::hidden();
     let orig = eval::evaluate("relational.jsonl", &demos, &cfg, None, &bar)?;
     let trk = eval::evaluate("relational.jsonl tracked", &tracked, &cfg, None, &bar)?;
+    // The true paths at the video's frame times: what sampling and scaling alone change.
+    let truths: Vec<data::Demo> = trials
+        .iter()
+        .zip(&demos)
+        .map(|(t, d)| t.truth.demo(&d.id, &d.label, &d.concept))
+        .collect();
+    let tru = eval::evaluate("relational.jsonl truth", &truths, &cfg, None, &bar)?;
+    println!(
+        "accuracy on the true paths at 30 frames/s: {:.2} %",
+        100.0 * tru.accuracy.mean
+    );
     println!(
         "cross-validated accuracy (5 folds, seed {seed}): original {:.2} %, tracked {:.2} % (difference {:+.2} points)",
         100.0 * orig.accuracy.mean,

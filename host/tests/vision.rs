@@ -62,6 +62,15 @@ fn the_detector_finds_a_blob_on_a_known_background() {
             p[0].y
         );
     }
+    // A frame too small for a pyramid has no salient location (and does not panic).
+    let tiny = Frame {
+        width: 4,
+        height: 4,
+        pixels: Pixels::Rgb(vec![200; 48]),
+    };
+    assert!(Saliency::new(SaliencyConfig::default())
+        .detect(&tiny)
+        .is_empty());
 }
 
 #[test]

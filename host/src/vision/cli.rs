@@ -96,6 +96,12 @@ impl TrackArgs {
 pub fn run_track(a: &TrackArgs) -> Result<()> {
     let cfg = a.config()?;
     let mut src = video::open(&a.video, a.fps)?;
+    let (w, h) = (src.info().width, src.info().height);
+    anyhow::ensure!(
+        w >= 64 && h >= 64,
+        "{}: {w}x{h} is too small to track (at least 64x64)",
+        a.video.display()
+    );
     let started = Instant::now();
     let t = track::track(src.as_mut(), &cfg)?;
     let secs = started.elapsed().as_secs_f64();

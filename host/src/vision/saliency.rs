@@ -207,6 +207,12 @@ impl Saliency {
     /// Computes the saliency map of a frame (into `self.map`) and returns its most salient locations,
     /// strongest first.
     pub fn detect(&mut self, frame: &Frame) -> Vec<Peak> {
+        // Too small to hold a pyramid: nothing stands out.
+        if frame.width < 2 * self.cfg.downsample.max(1)
+            || frame.height < 2 * self.cfg.downsample.max(1)
+        {
+            return Vec::new();
+        }
         let mut rgb = std::mem::take(&mut self.rgb);
         frame.downsample_rgb(self.cfg.downsample, &mut rgb);
         self.compute(&rgb);
