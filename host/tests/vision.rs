@@ -407,6 +407,8 @@ fn render_video_then_track_round_trips_through_files() {
         clip.to_str().unwrap(),
         "--seed",
         "3",
+        "--png",
+        tmp(&dir, "frames").to_str().unwrap(),
     ]);
     assert!(
         out.status.success(),
@@ -445,6 +447,25 @@ fn render_video_then_track_round_trips_through_files() {
         .iter()
         .zip(&truth[0].points)
         .all(|(p, q)| (p.t_ms.unwrap() - q.t_ms.unwrap()).abs() < 1e-9));
+    // The PNG frames track like the video (they skip the 4:2:0 chroma subsampling, so not bit for bit).
+    let from_png = tmp(&dir, "png.jsonl");
+    let out = marionette(&[
+        "track",
+        tmp(&dir, "frames").to_str().unwrap(),
+        "--out",
+        from_png.to_str().unwrap(),
+        "--fps",
+        "30",
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let p = data::load(&from_png).unwrap();
+    assert_eq!(p[0].points.len(), truth[0].points.len());
+    let c: Vec<(f64, f64)> = p[0].points.iter().map(|p| (p.x, p.y)).collect();
+    assert!(check::rms(&c, &b) <= 0.01 * DIAGONAL);
     // The same seed gives the same video, bit for bit; a different seed a different one.
     let again = tmp(&dir, "again.y4m");
     for (seed, same) in [("3", true), ("4", false)] {
