@@ -12,6 +12,7 @@ pub mod fsutil;
 pub mod hmm;
 pub mod learner;
 pub mod link;
+pub mod motor;
 pub mod tables;
 pub mod teach;
 pub mod vision;

@@ -49,6 +49,10 @@ enum Command {
     Recall(RecallCmd),
     /// The main job: start hil-sim, teach it a fold of the bundled sample, recall the rest through it.
     Demo(teach::demo::DemoArgs),
+    /// Motor babbling for a memory's concepts (camera goals on their paths); saves their motor programs.
+    Babble(marionette_host::motor::cli::BabbleArgs),
+    /// Perform a concept open loop, record it with the camera, compare with its target, recognise it.
+    Perform(marionette_host::motor::cli::PerformArgs),
 }
 
 #[derive(Args)]
@@ -356,6 +360,8 @@ fn main() -> ExitCode {
             teach::cli::run_recall(&a.recall, &f)
         }
         Command::Demo(a) => teach::demo::run_demo(&a),
+        Command::Babble(a) => marionette_host::motor::cli::run_babble(&a),
+        Command::Perform(a) => marionette_host::motor::cli::run_perform(&a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -323,16 +323,37 @@ pub fn log_domain_posteriors(hmm: &GaussianHmm, x: &Sequence) -> (Vec<f64>, Vec<
     for j in 0..n.min(la.len()) {
         la[j] = hmm.start()[j].ln() + lb[j];
     }
+    // Only the non-zero transitions take part (a left-to-right model has two per row).
+    let succ: Vec<Vec<usize>> = (0..n)
+        .map(|i| {
+            (0..n)
+                .filter(|&j| log_a[i * n + j] > f64::NEG_INFINITY)
+                .collect()
+        })
+        .collect();
+    let pred: Vec<Vec<usize>> = (0..n)
+        .map(|j| {
+            (0..n)
+                .filter(|&i| log_a[i * n + j] > f64::NEG_INFINITY)
+                .collect()
+        })
+        .collect();
     for t in 1..t_len {
         for j in 0..n {
-            let v = log_sum_exp((0..n).map(|i| la[(t - 1) * n + i] + log_a[i * n + j]));
+            let v = log_sum_exp(
+                pred[j]
+                    .iter()
+                    .map(|&i| la[(t - 1) * n + i] + log_a[i * n + j]),
+            );
             la[t * n + j] = v + lb[t * n + j];
         }
     }
     for t in (0..t_len.saturating_sub(1)).rev() {
         for i in 0..n {
             lbeta[t * n + i] = log_sum_exp(
-                (0..n).map(|j| log_a[i * n + j] + lb[(t + 1) * n + j] + lbeta[(t + 1) * n + j]),
+                succ[i]
+                    .iter()
+                    .map(|&j| log_a[i * n + j] + lb[(t + 1) * n + j] + lbeta[(t + 1) * n + j]),
             );
         }
     }
@@ -349,7 +370,7 @@ pub fn log_domain_posteriors(hmm: &GaussianHmm, x: &Sequence) -> (Vec<f64>, Vec<
     let mut xi = vec![0.0; n * n];
     for t in 0..t_len.saturating_sub(1) {
         for i in 0..n {
-            for j in 0..n {
+            for &j in &succ[i] {
                 let v =
                     la[t * n + i] + log_a[i * n + j] + lb[(t + 1) * n + j] + lbeta[(t + 1) * n + j]
                         - ll;

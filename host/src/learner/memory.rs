@@ -81,6 +81,9 @@ pub struct Memory {
     pub models: Vec<Model>,
     /// Demonstrations learned so far.
     pub demos_seen: u64,
+    /// Motor programs made by babbling (absent from files written before babbling, or without any).
+    #[serde(default, skip_serializing_if = "crate::motor::MotorMemory::is_empty")]
+    pub motor: crate::motor::MotorMemory,
     pub(crate) next_model: ModelId,
     pub(crate) next_concept: ConceptId,
     pub(crate) rng: rand_chacha::ChaCha8Rng,
@@ -180,6 +183,7 @@ impl Memory {
             concepts: Vec::new(),
             models: Vec::new(),
             demos_seen: 0,
+            motor: Default::default(),
             next_model: 1,
             next_concept: 1,
             rng: rand_chacha::ChaCha8Rng::seed_from_u64(seed),

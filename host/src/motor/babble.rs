@@ -1,0 +1,232 @@
+//! Goal-directed motor babbling (Ajallooeian et al. 2009, paper section 4.2): temporary goals lie on the
+//! visual path of the teaching trajectory; from an initial pose the robot tries small seeded perturbations
+//! of its 8 servo commands and keeps the one that brings the hand closest to the current goal, until the
+//! goal is reached, then moves on to the next. Every pose tried and where the camera saw the hand is a
+//! visuomotor pair for the inverse model.
+//!
+//! Each batch of perturbations is one motor program (each pose held for two keyframes, the hand measured
+//! at the end of the hold), so babbling runs through the same upload-and-play path as performing. Besides
+//! the random perturbations, a batch tries one step along a local linear estimate of the visuomotor map
+//! fitted to the previous batch: that is what makes the search converge in a few batches per goal.
+
+use nalgebra::{DMatrix, Matrix2, Vector2};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, Normal};
+use serde::{Deserialize, Serialize};
+
+use super::{dist, mean_position, Body, MotorError, Pose, CHANNELS};
+
+/// Babbling settings.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct BabbleConfig {
+    /// Random perturbations per batch.
+    pub candidates: usize,
+    /// Standard deviation of a perturbation per channel, µs.
+    pub sigma_us: f64,
+    /// Give up on a goal after this many batches.
+    pub max_batches_per_goal: usize,
+    /// A goal is reached when the hand is this close, pixels.
+    pub tolerance_px: f64,
+    /// Keyframes a second of a batch (each pose lasts two keyframes: move, then hold).
+    pub rate_hz: u16,
+    /// Pulse range babbling stays in.
+    pub min_us: u16,
+    /// See `min_us`.
+    pub max_us: u16,
+    /// Seed of the perturbations.
+    pub seed: u64,
+}
+
+impl Default for BabbleConfig {
+    fn default() -> Self {
+        BabbleConfig {
+            candidates: 6,
+            sigma_us: 20.0,
+            max_batches_per_goal: 10,
+            tolerance_px: 3.0,
+            rate_hz: 8,
+            min_us: 1000,
+            max_us: 2000,
+            seed: 11,
+        }
+    }
+}
+
+/// A visuomotor pair.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Pair {
+    /// Where the camera saw the hand.
+    pub xy: [f64; 2],
+    /// The pose that put it there.
+    pub pose: Pose,
+}
+
+/// What babbling did.
+#[derive(Clone, Debug, PartialEq)]
+pub struct BabbleReport {
+    /// Every pose tried.
+    pub pairs: Vec<Pair>,
+    /// The pose kept at each goal and where the hand was, in goal order.
+    pub kept: Vec<Pair>,
+    /// Perturbation steps (poses tried).
+    pub steps: usize,
+    /// Batches (motor programs played).
+    pub batches: usize,
+    /// Goals reached within the tolerance.
+    pub reached: usize,
+    /// Distance to each goal when babbling left it, pixels.
+    pub goal_errors: Vec<f64>,
+    /// Robot time spent playing, seconds.
+    pub body_seconds: f64,
+}
+
+/// Where the hand is under `pose` (held for a second).
+pub fn observe(body: &mut impl Body, pose: Pose, rate_hz: u16) -> Result<[f64; 2], MotorError> {
+    let frames = body.play(&[pose; 3], rate_hz.min(2), 0.0)?;
+    let end = 2000.0 / rate_hz.min(2) as f64;
+    mean_position(&frames, end - 150.0, end + 1.0).ok_or_else(|| MotorError::Camera {
+        path: "(body)".into(),
+        why: "no camera frame while holding a pose".into(),
+    })
+}
+
+/// Plays the poses of one batch and returns where the hand was at the end of each one's hold.
+fn try_batch(
+    body: &mut impl Body,
+    poses: &[Pose],
+    rate_hz: u16,
+) -> Result<Vec<[f64; 2]>, MotorError> {
+    let keyframes: Vec<Pose> = poses.iter().flat_map(|p| [*p, *p]).collect();
+    let period = 1000.0 / rate_hz as f64;
+    let frames = body.play(&keyframes, rate_hz, 20.0)?;
+    (0..poses.len())
+        .map(|k| {
+            let end = (2 * k + 1) as f64 * period;
+            mean_position(&frames, end - 0.45 * period, end + 15.0).ok_or_else(|| {
+                MotorError::Camera {
+                    path: "(body)".into(),
+                    why: format!("no camera frame at {end:.0} ms of a babbling batch"),
+                }
+            })
+        })
+        .collect()
+}
+
+/// Least-squares local map: image displacement ≈ J · pose change, ridge-regularised.
+fn fit_jacobian(deltas: &[[f64; CHANNELS]], moves: &[[f64; 2]]) -> DMatrix<f64> {
+    let d = DMatrix::from_fn(CHANNELS, deltas.len(), |r, c| deltas[c][r]);
+    let m = DMatrix::from_fn(2, moves.len(), |r, c| moves[c][r]);
+    let gram = &d * d.transpose() + DMatrix::identity(CHANNELS, CHANNELS) * 1.0;
+    let inv = gram
+        .try_inverse()
+        .unwrap_or_else(|| DMatrix::zeros(CHANNELS, CHANNELS));
+    m * d.transpose() * inv
+}
+
+/// The pose change `J⁺ · error`, at most `limit` µs on any channel.
+fn jacobian_step(j: &DMatrix<f64>, error: [f64; 2], limit: f64) -> [f64; CHANNELS] {
+    let jjt = j * j.transpose();
+    let a = Matrix2::new(jjt[(0, 0)], jjt[(0, 1)], jjt[(1, 0)], jjt[(1, 1)])
+        + Matrix2::identity() * 1e-3;
+    let Some(inv) = a.try_inverse() else {
+        return [0.0; CHANNELS];
+    };
+    let w = inv * Vector2::new(error[0], error[1]);
+    let mut step = [0.0; CHANNELS];
+    for (c, s) in step.iter_mut().enumerate() {
+        *s = j[(0, c)] * w[0] + j[(1, c)] * w[1];
+    }
+    let big = step.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+    if big > limit {
+        step.iter_mut().for_each(|v| *v *= limit / big);
+    }
+    step
+}
+
+fn offset(pose: &Pose, delta: &[f64; CHANNELS], cfg: &BabbleConfig) -> Pose {
+    std::array::from_fn(|c| {
+        (pose[c] as f64 + delta[c])
+            .round()
+            .clamp(cfg.min_us as f64, cfg.max_us as f64) as u16
+    })
+}
+
+/// Babbles from `start` through `goals` (camera pixels, in order).
+pub fn babble(
+    body: &mut impl Body,
+    start: Pose,
+    goals: &[[f64; 2]],
+    cfg: &BabbleConfig,
+) -> Result<BabbleReport, MotorError> {
+    let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed);
+    let normal = Normal::new(0.0, cfg.sigma_us).expect("a positive sigma");
+    let mut pose = start;
+    let mut here = observe(body, pose, cfg.rate_hz)?;
+    let mut report = BabbleReport {
+        pairs: vec![Pair { xy: here, pose }],
+        kept: Vec::new(),
+        steps: 0,
+        batches: 0,
+        reached: 0,
+        goal_errors: Vec::new(),
+        body_seconds: 1.0,
+    };
+    let mut jac: Option<DMatrix<f64>> = None;
+    for &goal in goals {
+        for _ in 0..cfg.max_batches_per_goal {
+            let error = dist(here, goal);
+            if error <= cfg.tolerance_px {
+                break;
+            }
+            let mut deltas: Vec<[f64; CHANNELS]> = (0..cfg.candidates)
+                .map(|_| std::array::from_fn(|_| normal.sample(&mut rng)))
+                .collect();
+            if let Some(j) = &jac {
+                // The linear estimate's step, and half of it in case the map bends.
+                let step = jacobian_step(
+                    j,
+                    [goal[0] - here[0], goal[1] - here[1]],
+                    6.0 * cfg.sigma_us,
+                );
+                deltas.push(step);
+                deltas.push(step.map(|v| v / 2.0));
+            }
+            let poses: Vec<Pose> = deltas.iter().map(|d| offset(&pose, d, cfg)).collect();
+            let seen = try_batch(body, &poses, cfg.rate_hz)?;
+            report.batches += 1;
+            report.steps += poses.len();
+            report.body_seconds += (2 * poses.len()) as f64 / cfg.rate_hz as f64 + 0.02;
+            let applied: Vec<[f64; CHANNELS]> = poses
+                .iter()
+                .map(|p| std::array::from_fn(|c| p[c] as f64 - pose[c] as f64))
+                .collect();
+            let moves: Vec<[f64; 2]> = seen
+                .iter()
+                .map(|s| [s[0] - here[0], s[1] - here[1]])
+                .collect();
+            jac = Some(fit_jacobian(&applied, &moves));
+            report.pairs.extend(
+                poses
+                    .iter()
+                    .zip(&seen)
+                    .map(|(p, s)| Pair { xy: *s, pose: *p }),
+            );
+            let (best, d) = seen
+                .iter()
+                .enumerate()
+                .map(|(k, s)| (k, dist(*s, goal)))
+                .min_by(|a, b| a.1.total_cmp(&b.1))
+                .expect("at least one candidate");
+            if d < error {
+                pose = poses[best];
+                here = seen[best];
+            }
+        }
+        let error = dist(here, goal);
+        report.reached += usize::from(error <= cfg.tolerance_px);
+        report.goal_errors.push(error);
+        report.kept.push(Pair { xy: here, pose });
+    }
+    Ok(report)
+}

@@ -1,0 +1,204 @@
+//! `marionette babble` and `marionette perform`: the motor system against the device and its camera.
+
+use std::path::PathBuf;
+use std::time::Instant;
+
+use anyhow::{bail, Context, Result};
+use clap::Args;
+
+use super::babble::observe;
+use super::camera::CameraClient;
+use super::device_body::DeviceBody;
+use super::perform::{concept_hmm, learn_program, perceive, perform, PlanConfig};
+use super::CHANNELS;
+use crate::learner::{ConceptId, Learner, Memory};
+use crate::teach::cli::LinkArgs;
+
+/// `marionette babble`.
+#[derive(Args, Debug)]
+pub struct BabbleArgs {
+    #[command(flatten)]
+    link: LinkArgs,
+    /// The camera's socket (hil-sim --camera PATH).
+    #[arg(long)]
+    camera: String,
+    /// The memory file: its concepts are babbled for, their programs saved into it.
+    #[arg(long)]
+    memory: PathBuf,
+    /// Only this concept (default: every concept without a motor program yet).
+    #[arg(long)]
+    concept: Option<String>,
+    /// Seed of the perturbations and of the inverse model's weights.
+    #[arg(long, default_value_t = 11)]
+    seed: u64,
+}
+
+/// `marionette perform`.
+#[derive(Args, Debug)]
+pub struct PerformArgs {
+    #[command(flatten)]
+    link: LinkArgs,
+    /// The camera's socket (hil-sim --camera PATH).
+    #[arg(long)]
+    camera: String,
+    /// The memory file (with the concept's motor program, from `babble`).
+    #[arg(long)]
+    memory: PathBuf,
+    /// The concept to perform.
+    #[arg(long)]
+    concept: String,
+    /// Write the target against the performed path here (default: perform-CONCEPT.svg).
+    #[arg(long)]
+    svg: Option<PathBuf>,
+    /// Print one JSON object: {"concept", "rms_error_fraction", "recognized_as", ...}.
+    #[arg(long)]
+    json: bool,
+}
+
+fn concept_id(memory: &Memory, name: &str, file: &std::path::Path) -> Result<ConceptId> {
+    memory
+        .concepts
+        .iter()
+        .find(|c| c.name == name)
+        .map(|c| c.id)
+        .with_context(|| format!("{}: no concept named {name:?}", file.display()))
+}
+
+/// Babbles for the chosen concepts and saves their programs into the memory.
+pub fn run_babble(a: &BabbleArgs) -> Result<()> {
+    let mut memory = Memory::load(&a.memory)?;
+    let ids: Vec<ConceptId> = match &a.concept {
+        Some(name) => vec![concept_id(&memory, name, &a.memory)?],
+        None => memory
+            .concepts
+            .iter()
+            .filter(|c| memory.motor.program(c.id).is_none())
+            .map(|c| c.id)
+            .collect(),
+    };
+    let mut client = a.link.connect()?;
+    let camera = CameraClient::connect(&a.camera)?;
+    let mut body = DeviceBody {
+        client: &mut client,
+        camera: &camera,
+    };
+    let mut cfg = PlanConfig::default();
+    cfg.babble.seed = a.seed;
+    cfg.train.seed = a.seed;
+    let rest = [1500; CHANNELS];
+    for id in ids {
+        let name = memory
+            .concept(id)
+            .map(|c| c.name.clone())
+            .unwrap_or_default();
+        let Some(hmm) = concept_hmm(&memory, id).cloned() else {
+            eprintln!("{name}: no model to babble for, skipped");
+            continue;
+        };
+        let wall = Instant::now();
+        let centre = observe(&mut body, rest, cfg.babble.rate_hz)?;
+        let (program, report) = learn_program(&mut body, id, &hmm, rest, centre, &cfg)?;
+        println!(
+            "{name}: babbling {} perturbation steps in {} batches, {}/{} goals within {} px, {:.1} s ({:.1} s of playing); program {} keyframes at {} Hz",
+            report.steps,
+            report.batches,
+            report.reached,
+            report.goal_errors.len(),
+            cfg.babble.tolerance_px,
+            wall.elapsed().as_secs_f64(),
+            report.body_seconds,
+            program.keyframes.len(),
+            program.rate_hz
+        );
+        memory.motor.set(program);
+        // Saved after each concept: an interrupted run keeps what it learned.
+        memory.save(&a.memory)?;
+    }
+    Ok(())
+}
+
+/// The target and performed paths as an SVG (the paper's Figure 8).
+pub fn paths_svg(title: &str, target: &[[f64; 2]], performed: &[[f64; 2]]) -> String {
+    let all: Vec<[f64; 2]> = target.iter().chain(performed).copied().collect();
+    let (lo, hi) = crate::data::features::bounds(&all);
+    let (w, m) = (400.0, 30.0);
+    let s = (w - 2.0 * m) / (hi[0] - lo[0]).max(hi[1] - lo[1]).max(1e-9);
+    let poly = |p: &[[f64; 2]], colour: &str| {
+        let pts: Vec<String> = p
+            .iter()
+            .map(|q| {
+                format!(
+                    "{:.1},{:.1}",
+                    m + (q[0] - lo[0]) * s,
+                    m + (q[1] - lo[1]) * s
+                )
+            })
+            .collect();
+        format!(
+            r#"<polyline points="{}" fill="none" stroke="{colour}" stroke-width="2"/>"#,
+            pts.join(" ")
+        )
+    };
+    format!(
+        "<svg xmlns=\"http://www.w3.org/2000/svg\" width=\"{w}\" height=\"{w}\">\n<rect width=\"100%\" height=\"100%\" fill=\"white\"/>\n{}\n{}\n<text x=\"8\" y=\"18\" font-size=\"13\">{title}: target (blue), performed (red)</text>\n</svg>\n",
+        poly(target, "#2b6cb0"),
+        poly(performed, "#c53030")
+    )
+}
+
+/// Performs a concept, measures it, and says what the learner recognises in it.
+pub fn run_perform(a: &PerformArgs) -> Result<()> {
+    let memory = Memory::load(&a.memory)?;
+    let id = concept_id(&memory, &a.concept, &a.memory)?;
+    let Some(program) = memory.motor.program(id).cloned() else {
+        bail!(
+            "{}: concept {:?} has no motor program; run `marionette babble` first",
+            a.memory.display(),
+            a.concept
+        );
+    };
+    let hmm = concept_hmm(&memory, id).cloned().with_context(|| {
+        format!(
+            "{}: concept {:?} has no model",
+            a.memory.display(),
+            a.concept
+        )
+    })?;
+    let mut client = a.link.connect()?;
+    let camera = CameraClient::connect(&a.camera)?;
+    let mut body = DeviceBody {
+        client: &mut client,
+        camera: &camera,
+    };
+    let p = perform(&mut body, &program, &hmm)?;
+    let learner = Learner { memory };
+    let recognized = learner
+        .recall(&perceive(&p.performed))
+        .and_then(|r| learner.memory.concept(r.concept))
+        .map(|c| c.name.clone());
+    let svg = a
+        .svg
+        .clone()
+        .unwrap_or_else(|| PathBuf::from(format!("perform-{}.svg", a.concept)));
+    std::fs::write(&svg, paths_svg(&a.concept, &p.target, &p.performed))
+        .with_context(|| format!("writing {}", svg.display()))?;
+    if a.json {
+        let out = serde_json::json!({
+            "concept": a.concept,
+            "rms_error_fraction": p.rms_error_fraction,
+            "recognized_as": recognized,
+            "lag_ms": p.lag_ms,
+            "svg": svg,
+        });
+        println!("{out}");
+    } else {
+        println!(
+            "{}: rms_error_fraction {:.3}, recognised as {}, picture {}",
+            a.concept,
+            p.rms_error_fraction,
+            recognized.as_deref().unwrap_or("nothing"),
+            svg.display()
+        );
+    }
+    Ok(())
+}

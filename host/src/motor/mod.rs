@@ -1,0 +1,133 @@
+//! Hand-eye coordination (paper section 4.2) and performing (4.3): motor babbling towards temporary goals
+//! on the visual path of a concept's trajectory, an inverse model (camera position → 8 servo commands)
+//! learned from what babbling saw, and open-loop performance of motor programs made with it.
+//!
+//! The body is reached only through [`Body`]: servo keyframes go out, camera frames come back. Nothing
+//! here knows the plant's geometry.
+
+pub mod babble;
+pub mod camera;
+pub mod cli;
+pub mod device_body;
+pub mod mlp;
+pub mod perform;
+#[cfg(test)]
+mod sim_body;
+#[cfg(test)]
+mod tests;
+
+use serde::{Deserialize, Serialize};
+
+use crate::learner::ConceptId;
+pub use marionette_protocol::CHANNELS;
+
+/// A servo pose: one pulse width (µs) per channel.
+pub type Pose = [u16; CHANNELS];
+
+/// One camera frame: time in ms (from the start of the recording) and image position in pixels.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Frame {
+    /// Milliseconds from when the program was started.
+    pub t_ms: f64,
+    /// Image position (x right, y down), pixels.
+    pub xy: [f64; 2],
+}
+
+/// Why moving the body failed.
+#[derive(Debug, thiserror::Error)]
+pub enum MotorError {
+    /// The device link failed.
+    #[error(transparent)]
+    Link(#[from] crate::link::LinkError),
+    /// The camera stream failed or fell silent.
+    #[error("camera {path}: {why}")]
+    Camera {
+        /// The camera's socket.
+        path: String,
+        /// What went wrong.
+        why: String,
+    },
+    /// A motor program the device would refuse.
+    #[error("motor table: {0:?}")]
+    Table(marionette_protocol::table::TableError),
+    /// The concept cannot be performed.
+    #[error("{0}")]
+    Concept(String),
+}
+
+/// The robot's body as the motor system sees it: plays servo keyframes open loop, watching the camera.
+pub trait Body {
+    /// Plays `keyframes` at `rate_hz` keyframes a second (the device interpolates between them and applies
+    /// its own limits), and returns the camera frames from the start until `tail_ms` after the last
+    /// keyframe. The body then holds the last keyframe.
+    fn play(
+        &mut self,
+        keyframes: &[Pose],
+        rate_hz: u16,
+        tail_ms: f64,
+    ) -> Result<Vec<Frame>, MotorError>;
+}
+
+/// A concept's motor program: what the device plays to perform it, and the frame it was planned in.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct MotorProgram {
+    /// The concept.
+    pub concept: ConceptId,
+    /// Keyframes a second.
+    pub rate_hz: u16,
+    /// Keyframes held at the start while the hand gets to the first pose.
+    pub lead_in: usize,
+    /// Pulse widths.
+    pub keyframes: Vec<Pose>,
+    /// Camera pixels = `offset + scale · trajectory` (trajectory in the demonstrations' frame).
+    pub scale: f64,
+    /// See `scale`.
+    pub offset: [f64; 2],
+    /// The inverse model made from this concept's babbling.
+    pub inverse: mlp::Mlp,
+}
+
+/// What babbling left in the memory (serialised with it; empty in memories made before it existed).
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct MotorMemory {
+    /// One program per concept that has been babbled for.
+    pub programs: Vec<MotorProgram>,
+}
+
+impl MotorMemory {
+    /// True when nothing has been babbled yet (then the memory file has no `motor` field).
+    pub fn is_empty(&self) -> bool {
+        self.programs.is_empty()
+    }
+
+    /// The program of a concept.
+    pub fn program(&self, concept: ConceptId) -> Option<&MotorProgram> {
+        self.programs.iter().find(|p| p.concept == concept)
+    }
+
+    /// Stores a program, replacing the concept's old one.
+    pub fn set(&mut self, program: MotorProgram) {
+        self.programs.retain(|p| p.concept != program.concept);
+        self.programs.push(program);
+    }
+}
+
+/// Mean camera position of the frames with `t_ms` in `[from, to]`; `None` when there are none.
+pub fn mean_position(frames: &[Frame], from: f64, to: f64) -> Option<[f64; 2]> {
+    let sel: Vec<&Frame> = frames
+        .iter()
+        .filter(|f| f.t_ms >= from && f.t_ms <= to)
+        .collect();
+    (!sel.is_empty()).then(|| {
+        let n = sel.len() as f64;
+        [
+            sel.iter().map(|f| f.xy[0]).sum::<f64>() / n,
+            sel.iter().map(|f| f.xy[1]).sum::<f64>() / n,
+        ]
+    })
+}
+
+/// Euclidean distance between image points.
+pub fn dist(a: [f64; 2], b: [f64; 2]) -> f64 {
+    ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2)).sqrt()
+}

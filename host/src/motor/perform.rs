@@ -1,0 +1,316 @@
+//! Performing a concept: its HMM generates a smooth trajectory, fitted into the part of the camera's view
+//! the hand can reach; babbling's inverse model turns it into servo keyframes; the body plays them open
+//! loop while the camera records; the recording is brought back into the demonstrations' frame (scale and
+//! rate) and compared with the target.
+
+use serde::{Deserialize, Serialize};
+
+use super::babble::{babble, BabbleConfig, BabbleReport};
+use super::mlp::{Mlp, TrainConfig};
+use super::{Body, Frame, MotorError, MotorProgram, Pose, CHANNELS};
+use crate::data::features::{bounds, displacements};
+use crate::hmm::{GaussianHmm, Sequence};
+use crate::learner::{ConceptId, Memory, ModelKind};
+
+/// Planning settings.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct PlanConfig {
+    /// Diagonal of the target's bounding box in camera pixels.
+    pub size_px: f64,
+    /// Temporary goals along the path.
+    pub goals: usize,
+    /// Fastest servo change a program may ask for, µs a second (the device allows 1000).
+    pub max_rate_us_per_s: f64,
+    /// Shortest gesture, seconds.
+    pub min_seconds: f64,
+    /// Time the hand gets to reach the first pose, seconds.
+    pub lead_in_seconds: f64,
+    /// The inverse model's training.
+    pub train: TrainConfig,
+    /// Babbling.
+    pub babble: BabbleConfig,
+}
+
+impl Default for PlanConfig {
+    fn default() -> Self {
+        PlanConfig {
+            size_px: 90.0,
+            goals: 20,
+            max_rate_us_per_s: 250.0,
+            min_seconds: 6.0,
+            lead_in_seconds: 1.0,
+            train: TrainConfig::default(),
+            babble: BabbleConfig::default(),
+        }
+    }
+}
+
+/// The model a concept is performed from: its prototype holding the most demos, else such an exemplar.
+pub fn concept_hmm(memory: &Memory, concept: ConceptId) -> Option<&GaussianHmm> {
+    let of = |kind| {
+        memory
+            .of_kind(kind)
+            .filter(|m| m.concept == concept)
+            .max_by_key(|m| m.demos.len())
+    };
+    of(ModelKind::Prototype)
+        .or_else(|| of(ModelKind::Exemplar))
+        .map(|m| &m.hmm)
+}
+
+/// The generated trajectory (positions in the demonstrations' frame, one per frame).
+pub fn target_path(hmm: &GaussianHmm) -> Vec<[f64; 2]> {
+    hmm.generate(true).iter().map(|p| [p[0], p[1]]).collect()
+}
+
+fn diagonal(pts: &[[f64; 2]]) -> f64 {
+    let (lo, hi) = bounds(pts);
+    ((hi[0] - lo[0]).powi(2) + (hi[1] - lo[1]).powi(2)).sqrt()
+}
+
+/// `(scale, offset)` putting `path` at `size_px` of diagonal, centred on `centre` (camera pixels).
+pub fn fit(path: &[[f64; 2]], centre: [f64; 2], size_px: f64) -> (f64, [f64; 2]) {
+    let (lo, hi) = bounds(path);
+    let scale = size_px / diagonal(path).max(1e-9);
+    let mid = [(lo[0] + hi[0]) / 2.0, (lo[1] + hi[1]) / 2.0];
+    (
+        scale,
+        [centre[0] - scale * mid[0], centre[1] - scale * mid[1]],
+    )
+}
+
+/// `n` points equally spaced along the path's length (the first and last included).
+pub fn along(path: &[[f64; 2]], n: usize) -> Vec<[f64; 2]> {
+    let mut acc = vec![0.0];
+    for w in path.windows(2) {
+        acc.push(acc.last().unwrap() + super::dist(w[0], w[1]));
+    }
+    let total = *acc.last().unwrap();
+    (0..n)
+        .map(|i| {
+            let s = total * i as f64 / (n.max(2) - 1) as f64;
+            let k = acc
+                .partition_point(|&a| a < s)
+                .clamp(1, path.len().max(2) - 1);
+            let (a, b) = (acc[k - 1], acc[k]);
+            let u = if b > a { (s - a) / (b - a) } else { 0.0 };
+            let (p, q) = (path[k - 1], path[k.min(path.len() - 1)]);
+            [p[0] + u * (q[0] - p[0]), p[1] + u * (q[1] - p[1])]
+        })
+        .collect()
+}
+
+/// Babbles along a concept's path (from `start`, whose image is `centre`) and makes its program.
+pub fn learn_program(
+    body: &mut impl Body,
+    concept: ConceptId,
+    hmm: &GaussianHmm,
+    start: Pose,
+    centre: [f64; 2],
+    cfg: &PlanConfig,
+) -> Result<(MotorProgram, BabbleReport), MotorError> {
+    let path = target_path(hmm);
+    let (scale, offset) = fit(&path, centre, cfg.size_px);
+    let px: Vec<[f64; 2]> = path
+        .iter()
+        .map(|p| [offset[0] + scale * p[0], offset[1] + scale * p[1]])
+        .collect();
+    let report = babble(body, start, &along(&px, cfg.goals), &cfg.babble)?;
+    let inputs: Vec<Vec<f64>> = report.pairs.iter().map(|p| p.xy.to_vec()).collect();
+    let targets: Vec<Vec<f64>> = report
+        .pairs
+        .iter()
+        .map(|p| p.pose.iter().map(|&v| v as f64).collect())
+        .collect();
+    let inverse = Mlp::train(&inputs, &targets, &cfg.train);
+    let poses: Vec<Pose> = px
+        .iter()
+        .map(|p| {
+            let out = inverse.predict(p);
+            std::array::from_fn(|c| {
+                out[c]
+                    .round()
+                    .clamp(cfg.babble.min_us as f64, cfg.babble.max_us as f64)
+                    as u16
+            })
+        })
+        .collect();
+    // As fast as the servos comfortably follow, but no faster than `min_seconds` allows.
+    let biggest = poses
+        .windows(2)
+        .flat_map(|w| (0..CHANNELS).map(move |c| w[0][c].abs_diff(w[1][c])))
+        .max()
+        .unwrap_or(0)
+        .max(1) as f64;
+    let by_speed = cfg.max_rate_us_per_s / biggest;
+    let by_time = (poses.len() - 1) as f64 / cfg.min_seconds;
+    let rate_hz = by_speed.min(by_time).floor().clamp(1.0, 200.0) as u16;
+    let lead_in = (cfg.lead_in_seconds * rate_hz as f64).ceil() as usize;
+    let mut keyframes = vec![poses[0]; lead_in];
+    keyframes.extend(&poses);
+    let program = MotorProgram {
+        concept,
+        rate_hz,
+        lead_in,
+        keyframes,
+        scale,
+        offset,
+        inverse,
+    };
+    Ok((program, report))
+}
+
+/// A performance: the target and what the camera saw, both in the demonstrations' frame.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Performance {
+    /// The generated trajectory.
+    pub target: Vec<[f64; 2]>,
+    /// The recording, resampled to the target's frames (equal times).
+    pub performed: Vec<[f64; 2]>,
+    /// See [`rms_error_fraction`].
+    pub rms_error_fraction: f64,
+    /// The camera and servo latency the recording was aligned with, ms.
+    pub lag_ms: f64,
+}
+
+/// Positions at `n` equal steps of time from `t0` to `t1` (ms), linearly interpolated between frames.
+pub fn resample_frames(frames: &[Frame], t0: f64, t1: f64, n: usize) -> Vec<[f64; 2]> {
+    (0..n)
+        .map(|i| {
+            let t = t0 + (t1 - t0) * i as f64 / (n.max(2) - 1) as f64;
+            let k = frames
+                .partition_point(|f| f.t_ms < t)
+                .clamp(1, frames.len().max(2) - 1);
+            let (a, b) = (frames[k - 1], frames[k.min(frames.len() - 1)]);
+            let u = if b.t_ms > a.t_ms {
+                ((t - a.t_ms) / (b.t_ms - a.t_ms)).clamp(0.0, 1.0)
+            } else {
+                0.0
+            };
+            [
+                a.xy[0] + u * (b.xy[0] - a.xy[0]),
+                a.xy[1] + u * (b.xy[1] - a.xy[1]),
+            ]
+        })
+        .collect()
+}
+
+/// Positions at `n` equal steps of time from `t0` to `t1` (ms), each the mean of the frames within half a
+/// step of it (so the camera's noise averages out over the interval a sample stands for); interpolated
+/// where no frame falls that close.
+pub fn resample_frames_mean(frames: &[Frame], t0: f64, t1: f64, n: usize) -> Vec<[f64; 2]> {
+    let half = (t1 - t0) / (n.max(2) - 1) as f64 / 2.0;
+    resample_frames(frames, t0, t1, n)
+        .into_iter()
+        .enumerate()
+        .map(|(i, p)| {
+            let t = t0 + (t1 - t0) * i as f64 / (n.max(2) - 1) as f64;
+            super::mean_position(frames, t - half, t + half).unwrap_or(p)
+        })
+        .collect()
+}
+
+fn resample_points(pts: &[[f64; 2]], n: usize) -> Vec<[f64; 2]> {
+    let frames: Vec<Frame> = pts
+        .iter()
+        .enumerate()
+        .map(|(i, p)| Frame {
+            t_ms: i as f64,
+            xy: *p,
+        })
+        .collect();
+    resample_frames(&frames, 0.0, (pts.len() - 1) as f64, n)
+}
+
+/// The measure: both paths resampled to 64 points equally spaced in time, translated so that
+/// their centroids coincide; the RMS point distance divided by the target's bounding-box diagonal.
+pub fn rms_error_fraction(target: &[[f64; 2]], performed: &[[f64; 2]]) -> f64 {
+    let (a, b) = (resample_points(target, 64), resample_points(performed, 64));
+    let centroid = |p: &[[f64; 2]]| {
+        let n = p.len() as f64;
+        [
+            p.iter().map(|v| v[0]).sum::<f64>() / n,
+            p.iter().map(|v| v[1]).sum::<f64>() / n,
+        ]
+    };
+    let (ca, cb) = (centroid(&a), centroid(&b));
+    let ms = a
+        .iter()
+        .zip(&b)
+        .map(|(p, q)| (p[0] - ca[0] - q[0] + cb[0]).powi(2) + (p[1] - ca[1] - q[1] + cb[1]).powi(2))
+        .sum::<f64>()
+        / 64.0;
+    ms.sqrt() / diagonal(target).max(1e-9)
+}
+
+/// Gaussian smoothing of a path (`sigma` in frames, the ends renormalised): the camera's track jitters
+/// from frame to frame (noise, string vibration) where a drawn stroke does not, and displacement features
+/// amplify jitter. (Perception's Kalman smoother in `vision` does the same job for video input.)
+pub fn smooth(path: &[[f64; 2]], sigma: f64) -> Vec<[f64; 2]> {
+    let reach = (3.0 * sigma).ceil() as isize;
+    (0..path.len() as isize)
+        .map(|i| {
+            let (mut acc, mut wsum) = ([0.0; 2], 0.0);
+            for j in (i - reach).max(0)..=(i + reach).min(path.len() as isize - 1) {
+                let w = (-((j - i) as f64).powi(2) / (2.0 * sigma * sigma)).exp();
+                acc[0] += w * path[j as usize][0];
+                acc[1] += w * path[j as usize][1];
+                wsum += w;
+            }
+            [acc[0] / wsum, acc[1] / wsum]
+        })
+        .collect()
+}
+
+/// How much [`perceive`] smooths, in frames.
+pub const PERCEIVE_SIGMA: f64 = 1.5;
+
+/// What the learner perceives of a performance: displacements per frame of the smoothed path, as for a
+/// demonstration.
+pub fn perceive(performed: &[[f64; 2]]) -> Sequence {
+    displacements(&smooth(performed, PERCEIVE_SIGMA))
+}
+
+/// Plays a program open loop and measures it against the concept's target.
+pub fn perform(
+    body: &mut impl Body,
+    program: &MotorProgram,
+    hmm: &GaussianHmm,
+) -> Result<Performance, MotorError> {
+    let target = target_path(hmm);
+    let period = 1000.0 / program.rate_hz as f64;
+    let frames = body.play(&program.keyframes, program.rate_hz, 400.0)?;
+    if frames.len() < 4 {
+        return Err(MotorError::Camera {
+            path: "(body)".into(),
+            why: format!("only {} camera frames during the performance", frames.len()),
+        });
+    }
+    let t0 = program.lead_in as f64 * period;
+    let t1 = (program.keyframes.len() - 1) as f64 * period;
+    let back = |p: [f64; 2]| {
+        [
+            (p[0] - program.offset[0]) / program.scale,
+            (p[1] - program.offset[1]) / program.scale,
+        ]
+    };
+    // The hand follows the commands late (servo slew, string dynamics): align by the lag that fits best.
+    let mut best: Option<Performance> = None;
+    for lag in (-5..=15).map(|k| k as f64 * 20.0) {
+        let performed: Vec<[f64; 2]> =
+            resample_frames_mean(&frames, t0 + lag, t1 + lag, target.len())
+                .into_iter()
+                .map(back)
+                .collect();
+        let e = rms_error_fraction(&target, &performed);
+        if best.as_ref().is_none_or(|b| e < b.rms_error_fraction) {
+            best = Some(Performance {
+                target: target.clone(),
+                performed,
+                rms_error_fraction: e,
+                lag_ms: lag,
+            });
+        }
+    }
+    Ok(best.expect("at least one lag"))
+}
