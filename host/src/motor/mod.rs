@@ -131,3 +131,26 @@ pub fn mean_position(frames: &[Frame], from: f64, to: f64) -> Option<[f64; 2]> {
 pub fn dist(a: [f64; 2], b: [f64; 2]) -> f64 {
     ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2)).sqrt()
 }
+
+/// The device's motor table for every program in `motor` (concept ids as the device's program ids).
+pub fn motor_table_for(motor: &MotorMemory) -> Result<Vec<u8>, MotorError> {
+    let specs: Vec<marionette_protocol::table::ProgramSpec<'_>> = motor
+        .programs
+        .iter()
+        .map(|p| marionette_protocol::table::ProgramSpec {
+            concept_id: p.concept as u16,
+            frame_rate_hz: p.rate_hz,
+            keyframes: &p.keyframes,
+        })
+        .collect();
+    marionette_protocol::table::motor_table(&specs).map_err(MotorError::Table)
+}
+
+impl MotorProgram {
+    /// How long the device takes to play it.
+    pub fn duration(&self) -> std::time::Duration {
+        std::time::Duration::from_secs_f64(
+            self.keyframes.len().saturating_sub(1) as f64 / self.rate_hz.max(1) as f64,
+        )
+    }
+}

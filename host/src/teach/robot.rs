@@ -16,6 +16,9 @@ pub enum RobotError {
     /// The memory does not fit the device's tables.
     #[error(transparent)]
     Table(#[from] TableBuildError),
+    /// The memory's motor programs do not make a motor table.
+    #[error(transparent)]
+    Motor(#[from] crate::motor::MotorError),
     /// The device holds another table than the one sent.
     #[error(
         "{link}: after the upload the device's {kind:?} table has CRC {got:08x}, not {want:08x}"
@@ -47,7 +50,8 @@ pub struct DeviceRobot<T: Transport> {
     /// The connected client.
     pub client: Client<T>,
     uploaded: Option<u32>,
-    programs: Vec<ConceptId>,
+    /// Concepts whose motor program the device holds, and how long each plays.
+    programs: Vec<(ConceptId, std::time::Duration)>,
     /// Exemplars the last sync could not fit (oldest first).
     pub left_out: Vec<ModelId>,
 }
@@ -92,6 +96,39 @@ impl<T: Transport> DeviceRobot<T> {
         self.uploaded = Some(crc);
         Ok(true)
     }
+
+    /// Uploads the memory's motor programs (from babbling) unless the device already holds exactly them.
+    pub fn push_motor(&mut self, memory: &Memory) -> Result<(), RobotError> {
+        if memory.motor.is_empty() {
+            return Ok(());
+        }
+        let table = crate::motor::motor_table_for(&memory.motor)?;
+        let crc = marionette_protocol::crc32(&table);
+        // Asked every time: babbling and performing upload their own scratch tables.
+        let active = |c: &mut Client<T>| {
+            c.table_status(TableKind::Motor)
+                .map(|s| s.active.map_or(0, |a| a.crc))
+        };
+        if active(&mut self.client)? != crc {
+            self.client.upload(TableKind::Motor, &table)?;
+            let got = active(&mut self.client)?;
+            if got != crc {
+                return Err(RobotError::Verify {
+                    link: self.client.describe(),
+                    kind: TableKind::Motor,
+                    want: crc,
+                    got,
+                });
+            }
+        }
+        self.programs = memory
+            .motor
+            .programs
+            .iter()
+            .map(|p| (p.concept, p.duration()))
+            .collect();
+        Ok(())
+    }
 }
 
 impl<T: Transport> Robot for DeviceRobot<T> {
@@ -109,14 +146,21 @@ impl<T: Transport> Robot for DeviceRobot<T> {
     }
 
     fn perform(&mut self, concept: ConceptId) -> Result<bool, RobotError> {
-        if !self.programs.contains(&concept) {
+        let Some(&(_, duration)) = self.programs.iter().find(|p| p.0 == concept) else {
             return Ok(false);
-        }
+        };
         self.client.play(concept as u16)?;
+        // Feed the watchdog until the program is over (it would walk the strings to rest otherwise).
+        let end = std::time::Instant::now() + duration;
+        while std::time::Instant::now() < end {
+            std::thread::sleep(std::time::Duration::from_millis(100));
+            self.client.keep_alive()?;
+        }
         Ok(true)
     }
 
     fn sync(&mut self, memory: &Memory) -> Result<(), RobotError> {
-        self.push_models(memory).map(|_| ())
+        self.push_models(memory)?;
+        self.push_motor(memory)
     }
 }
