@@ -175,6 +175,7 @@ pub fn log_likelihood(hmm: &GaussianHmm, x: &Sequence) -> f64 {
     let mut reach = Reach::new(hmm);
     pred.copy_from_slice(hmm.start());
     let mut ll = 0.0;
+    let mut prev = vec![0.0; n];
     for (t, o) in x.frames().enumerate() {
         if t > 0 {
             predict(alpha, hmm.trans(), &spans, pred);
@@ -184,9 +185,13 @@ pub fn log_likelihood(hmm: &GaussianHmm, x: &Sequence) -> f64 {
             // `step` ignores the densities of states that cannot be occupied.
             *l = if *p > 0.0 { g.log_density(o) } else { 0.0 };
         }
+        prev.copy_from_slice(alpha);
+        let ll_prev = ll;
         ll += step(pred, logb, alpha).0;
         if reach.lost(alpha) {
-            return log_likelihood_log_domain(hmm, x);
+            // Go on in the log domain from the last frame that held every path: ln α_{t−1} = ln α̂ + ll.
+            let from = (t > 0).then(|| prev.iter().map(|a| a.ln() + ll_prev).collect());
+            return log_domain_from(hmm, x, t, from);
         }
     }
     ll
@@ -195,12 +200,17 @@ pub fn log_likelihood(hmm: &GaussianHmm, x: &Sequence) -> f64 {
 /// The forward algorithm entirely in the log domain (`ln α`, log-sum-exp over each row's band): slower,
 /// and exact where the scaled pass loses a state.
 pub fn log_likelihood_log_domain(hmm: &GaussianHmm, x: &Sequence) -> f64 {
+    log_domain_from(hmm, x, 0, None)
+}
+
+/// The log-domain forward pass from frame `t0`, given `ln α_{t0−1}` (`None` for `t0 = 0`).
+fn log_domain_from(hmm: &GaussianHmm, x: &Sequence, t0: usize, la_prev: Option<Vec<f64>>) -> f64 {
     let n = hmm.n_states();
     let spans = row_spans(hmm.trans(), n);
     let log_a: Vec<f64> = hmm.trans().iter().map(|a| a.ln()).collect();
-    let mut la: Vec<f64> = hmm.start().iter().map(|p| p.ln()).collect();
+    let mut la: Vec<f64> = la_prev.unwrap_or_else(|| hmm.start().iter().map(|p| p.ln()).collect());
     let mut next = vec![f64::NEG_INFINITY; n];
-    for (t, o) in x.frames().enumerate() {
+    for (t, o) in x.frames().enumerate().skip(t0) {
         if t > 0 {
             next.iter_mut().for_each(|v| *v = f64::NEG_INFINITY);
             // next_j = log Σ_i exp(la_i + ln a_ij), accumulated pairwise to stay in one pass.
