@@ -35,7 +35,7 @@ impl Default for PlanConfig {
     fn default() -> Self {
         PlanConfig {
             size_px: 90.0,
-            goals: 20,
+            goals: 40,
             max_rate_us_per_s: 250.0,
             min_seconds: 6.0,
             lead_in_seconds: 1.0,
