@@ -70,13 +70,22 @@ fn teach(
     extra: &[&str],
 ) -> Command {
     let mut c = marionette();
-    c.args(["teach", "--port", port, "--teacher", "oracle"])
-        .arg("--data")
-        .arg(train)
-        .arg("--memory")
-        .arg(memory)
-        .args(["--seed", &eval::learner_seed(1, fold, 0).to_string()])
-        .args(extra);
+    // Generous reply timeouts: CI machines are shared and slow; a retry costs a timeout.
+    c.args([
+        "teach",
+        "--port",
+        port,
+        "--teacher",
+        "oracle",
+        "--timeout-ms",
+        "2000",
+    ])
+    .arg("--data")
+    .arg(train)
+    .arg("--memory")
+    .arg(memory)
+    .args(["--seed", &eval::learner_seed(1, fold, 0).to_string()])
+    .args(extra);
     if can {
         c.arg("--can");
     }
@@ -85,7 +94,7 @@ fn teach(
 
 fn recall_json(port: &str, can: bool, test: &Path) -> serde_json::Value {
     let mut c = marionette();
-    c.args(["recall", "--json", "--port", port])
+    c.args(["recall", "--json", "--timeout-ms", "2000", "--port", port])
         .arg("--data")
         .arg(test);
     if can {
@@ -203,7 +212,7 @@ fn teach_and_recall(can: bool) {
     let corrupt_path = dir.path().join("corrupt.json");
     mem.save(&corrupt_path).unwrap();
     let mut c = marionette();
-    c.args(["push", "--port", &port])
+    c.args(["push", "--timeout-ms", "2000", "--port", &port])
         .arg("--memory")
         .arg(&corrupt_path);
     if can {

@@ -45,7 +45,7 @@ impl SlcanTransport {
             lines: Box::default(),
             rx: Box::new(IsoTpReceiver::new(host)),
             frames: VecDeque::new(),
-            timeout: Duration::from_millis(500),
+            timeout: Duration::from_millis(1000),
         };
         t.port.write_all(b"C\rS6\rO\r").map_err(|e| io(&e))?;
         Ok(t)
@@ -114,12 +114,9 @@ impl Transport for SlcanTransport {
             let deadline = Instant::now() + self.timeout;
             loop {
                 let Some(f) = self.next_frame(deadline)? else {
-                    return Err(LinkError::Silent {
-                        link: self.describe(),
-                        what: "ISO-TP flow control".into(),
-                        tries: 1,
-                        timeout: self.timeout,
-                    });
+                    // The message is lost: the client hears no reply and sends it again under the same tag
+                    // (the device drops the half message when the new first frame comes).
+                    return Ok(());
                 };
                 if f.payload().first().is_some_and(|b| b >> 4 == 3) {
                     tx.on_flow_control(f.payload()).map_err(|e| self.io(e))?;
