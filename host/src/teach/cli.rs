@@ -153,7 +153,7 @@ pub struct TeachArgs {
     /// Seed of a new memory's learner.
     #[arg(long, default_value_t = 1)]
     seed: u64,
-    /// A camera endpoint for babbling new concepts' motor programs (not built yet: refused).
+    /// hil-sim's camera socket: every new concept gets a motor program by babbling (Figure 3, line 27).
     #[arg(long)]
     camera: Option<PathBuf>,
 }
@@ -170,15 +170,14 @@ fn bar() -> ProgressBar {
 
 /// Runs a teach session against the device.
 pub fn run_teach(a: &TeachArgs, config: &LearnerConfig, features: &FeatureConfig) -> Result<()> {
-    if let Some(c) = &a.camera {
-        anyhow::bail!(
-            "--camera {}: motor babbling is not built yet; teach without a camera",
-            c.display()
-        );
-    }
     let demos = data::load(&a.data)?;
     let memory = open_memory(&a.memory, config, a.seed)?;
     let mut robot = DeviceRobot::new(a.link.connect()?);
+    if let Some(c) = &a.camera {
+        robot.camera = Some(crate::motor::camera::CameraClient::connect(
+            &c.to_string_lossy(),
+        )?);
+    }
     let mut oracle = OracleTeacher::new();
     for c in &memory.concepts {
         oracle.remember(c.id, &c.name);

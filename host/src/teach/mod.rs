@@ -293,6 +293,7 @@ pub fn teach(
             return Err(e);
         }
         memory = learner.memory;
+        robot.babble_new(&mut memory)?;
         memory.save(memory_path)?;
         journal.append(&Entry::Learned { demo: i })?;
         summary

@@ -43,6 +43,11 @@ pub trait Robot {
     fn perform(&mut self, concept: ConceptId) -> Result<bool, RobotError>;
     /// Brings the robot's tables in step with `memory`.
     fn sync(&mut self, memory: &Memory) -> Result<(), RobotError>;
+    /// Makes motor programs (by babbling) for concepts that have none, into `memory` (Figure 3, line 27).
+    /// A robot without a camera makes none.
+    fn babble_new(&mut self, _memory: &mut Memory) -> Result<(), RobotError> {
+        Ok(())
+    }
 }
 
 /// The marionette's controller over a link.
@@ -54,6 +59,8 @@ pub struct DeviceRobot<T: Transport> {
     programs: Vec<(ConceptId, std::time::Duration)>,
     /// Exemplars the last sync could not fit (oldest first).
     pub left_out: Vec<ModelId>,
+    /// The camera babbling watches the hand with; without one no concept gets a motor program.
+    pub camera: Option<crate::motor::camera::CameraClient>,
 }
 
 impl<T: Transport> DeviceRobot<T> {
@@ -64,6 +71,7 @@ impl<T: Transport> DeviceRobot<T> {
             uploaded: None,
             programs: Vec::new(),
             left_out: Vec::new(),
+            camera: None,
         }
     }
 
@@ -162,5 +170,33 @@ impl<T: Transport> Robot for DeviceRobot<T> {
     fn sync(&mut self, memory: &Memory) -> Result<(), RobotError> {
         self.push_models(memory)?;
         self.push_motor(memory)
+    }
+
+    fn babble_new(&mut self, memory: &mut Memory) -> Result<(), RobotError> {
+        use crate::motor::{babble::observe, device_body::DeviceBody, perform};
+        let Some(camera) = &self.camera else {
+            return Ok(());
+        };
+        let cfg = perform::PlanConfig::default();
+        let rest = [1500; crate::motor::CHANNELS];
+        let new: Vec<ConceptId> = memory
+            .concepts
+            .iter()
+            .filter(|c| memory.motor.program(c.id).is_none())
+            .map(|c| c.id)
+            .collect();
+        for id in new {
+            let Some(hmm) = perform::concept_hmm(memory, id).cloned() else {
+                continue;
+            };
+            let mut body = DeviceBody {
+                client: &mut self.client,
+                camera,
+            };
+            let centre = observe(&mut body, rest, cfg.babble.rate_hz)?;
+            let (program, _) = perform::learn_program(&mut body, id, &hmm, rest, centre, &cfg)?;
+            memory.motor.set(program);
+        }
+        Ok(())
     }
 }
