@@ -125,7 +125,7 @@ impl Gaussian {
             let (a, b) = (x[0] - self.mean[0], x[1] - self.mean[1]);
             let u = &self.prec_chol[..4];
             let (u0, u1) = (u[0] * a, u[2] * a + u[3] * b);
-            return (self.log_norm - 0.5 * (u0 * u0 + u1 * u1)).max(-1e300);
+            return floor_log(self.log_norm - 0.5 * (u0 * u0 + u1 * u1));
         }
         self.log_density_any(x)
     }
@@ -142,8 +142,7 @@ impl Gaussian {
             }
             q += s * s;
         }
-        // Clamped so that an absurdly distant (but finite) frame still gives a finite score.
-        (self.log_norm - 0.5 * q).max(-1e300)
+        floor_log(self.log_norm - 0.5 * q)
     }
 
     /// Writes `μ + L z` into `out`, where `z` is a standard normal draw of length `dim`.
@@ -161,6 +160,17 @@ impl Gaussian {
     /// The mean as a column vector.
     pub fn mean_vector(&self) -> DVector<f64> {
         DVector::from_column_slice(&self.mean)
+    }
+}
+
+/// At least −1e300, so that an absurdly distant (but finite) frame still gives a finite score. A plain
+/// comparison: `f64::max`'s NaN handling was a fifth of the forward pass's time.
+#[inline(always)]
+fn floor_log(v: f64) -> f64 {
+    if v < -1e300 {
+        -1e300
+    } else {
+        v
     }
 }
 

@@ -273,7 +273,9 @@ pub fn forward(hmm: &GaussianHmm, x: &Sequence) -> Forward {
         for ((l, p), g) in lb.iter_mut().zip(&pred).zip(hmm.states()) {
             if *p > 0.0 {
                 *l = g.log_density(o);
-                m = m.max(*l);
+                if *l > m {
+                    m = *l;
+                }
             }
         }
         let a = &mut alpha[t * n..(t + 1) * n];
@@ -397,7 +399,8 @@ pub fn log_domain_posteriors(hmm: &GaussianHmm, x: &Sequence) -> (Vec<f64>, Vec<
 #[inline]
 pub(crate) fn shifted_emissions(log_b: &[f64], shift: f64, out: &mut [f64]) {
     for (e, &l) in out.iter_mut().zip(log_b) {
-        *e = (l - shift).min(0.0).exp();
+        let d = l - shift;
+        *e = if d < 0.0 { d.exp() } else { 1.0 };
     }
 }
 
@@ -446,7 +449,9 @@ pub fn backward(hmm: &GaussianHmm, fwd: &Forward) -> Backward {
                 .zip(&w[lo..hi])
                 .map(|(a, w)| a * w)
                 .sum();
-            top = top.max(*b);
+            if *b > top {
+                top = *b;
+            }
         }
         if top < UNDERFLOW {
             let lw: Vec<f64> = (0..n)
