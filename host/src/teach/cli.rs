@@ -1,6 +1,6 @@
 //! The session commands' arguments and their runs: `info`, `push`, `stop`, `teach`, `recall`, `demo`.
 
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
 use anyhow::{Context, Result};
 use clap::{Args, ValueEnum};
@@ -342,9 +342,4 @@ pub fn run_recall(a: &RecallArgs, features: &FeatureConfig) -> Result<()> {
         );
     }
     Ok(())
-}
-
-/// A demo of the data (used by `demo`): the default path, relative to the repository.
-pub fn bundled_sample() -> &'static Path {
-    Path::new("data/dollar1/relational.jsonl")
 }
