@@ -9,7 +9,7 @@ if [ ! -x bench/.venv/bin/python ]; then
 fi
 cargo build --release -q -p marionette-host --example hmm_bench
 out=$(mktemp -d)
-target/release/examples/hmm_bench data/dollar1/relational.jsonl "${1:-40}" "${2:-10}" "${3:-1000}" "$out/ours.json"
+"${CARGO_TARGET_DIR:-target}"/release/examples/hmm_bench data/dollar1/relational.jsonl "${1:-40}" "${2:-10}" "${3:-1000}" "$out/ours.json"
 # Both on one thread: numpy's BLAS would otherwise spread over the cores and slow down badly when the
 # other core is busy, which made the ratio swing fourfold with the machine's load.
 OPENBLAS_NUM_THREADS=1 OMP_NUM_THREADS=1 MKL_NUM_THREADS=1 bench/.venv/bin/python bench/hmmlearn_bench.py "$out/ours.json"

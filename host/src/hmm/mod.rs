@@ -14,6 +14,7 @@
 mod gaussian;
 pub mod generate;
 pub mod inference;
+mod kernel;
 mod kmeans;
 mod sequence;
 pub mod train;

@@ -10,7 +10,8 @@ use nalgebra::DMatrix;
 use rand::Rng;
 use serde::{Deserialize, Serialize};
 
-use super::inference::{backward, forward, log_domain_posteriors, row_spans};
+use super::inference::log_domain_posteriors;
+use super::kernel::{Accumulator, Kernel, Workspace};
 use super::kmeans;
 use super::{Gaussian, GaussianHmm, HmmError, Sequence};
 
@@ -430,138 +431,51 @@ pub(crate) struct Stats {
 }
 
 fn e_step(hmm: &GaussianHmm, seqs: &[Sequence], weights: &[f64]) -> Stats {
-    let n = hmm.n_states();
-    let d = hmm.dim();
-    let mut st = Stats {
-        start: vec![0.0; n],
-        trans: vec![0.0; n * n],
-        emit: (0..n).map(|_| Moments::new(d)).collect(),
-        ll: 0.0,
-        frames: 0.0,
-        weight: 0.0,
-    };
-    let mut w = vec![0.0; n];
-    let spans = row_spans(&hmm.trans, n);
-    let ones = vec![1.0; n];
-    let mut acc2 = vec![0.0; if d == 2 { 6 * n } else { 0 }];
+    let kernel = Kernel::new(hmm);
+    let mut ws = Workspace::default();
+    let mut acc = kernel.accumulator();
     for (x, &wt) in seqs.iter().zip(weights) {
         if wt == 0.0 || x.is_empty() {
             continue;
         }
-        let fwd = forward(hmm, x);
-        if !fwd.exact {
-            accumulate_log_domain(hmm, x, wt, &mut st, &mut acc2);
-            continue;
-        }
-        let bwd = backward(hmm, &fwd);
-        let beta = &bwd.beta;
-        st.ll += wt * fwd.log_likelihood();
-        st.frames += wt * x.len() as f64;
-        st.weight += wt;
-        let t_len = x.len();
-        for (t, o) in x.frames().enumerate() {
-            let a = &fwd.alpha[t * n..(t + 1) * n];
-            let b = &beta[t * n..(t + 1) * n];
-            // γ_t = α̂ β̂ / Σ α̂ β̂, or α̂ where the product vanishes (as `inference::gamma`).
-            let dot: f64 = a.iter().zip(b).map(|(a, b)| a * b).sum();
-            let usable = dot > 0.0 && dot.is_finite();
-            let (bs, inv): (&[f64], f64) = if usable { (b, wt / dot) } else { (&ones, wt) };
-            if t == 0 {
-                for ((s, a), b) in st.start.iter_mut().zip(a).zip(bs) {
-                    *s += a * b * inv;
-                }
-            }
-            if d == 2 {
-                // The common case, unrolled into six running sums per state.
-                let (x0, x1) = (o[0], o[1]);
-                for ((acc, a), b) in acc2.chunks_exact_mut(6).zip(a).zip(bs) {
-                    let g = a * b * inv;
-                    let (g0, g1) = (g * x0, g * x1);
-                    acc[0] += g;
-                    acc[1] += g0;
-                    acc[2] += g1;
-                    acc[3] += g0 * x0;
-                    acc[4] += g0 * x1;
-                    acc[5] += g1 * x1;
-                }
-            } else {
-                for ((m, a), b) in st.emit.iter_mut().zip(a).zip(bs) {
-                    let g = a * b * inv;
-                    if g > 0.0 {
-                        m.add(o, g);
-                    }
-                }
-            }
-            // ξ_t(i, j) = α̂_t(i) a_ij e_{t+1}(j) β̂_{t+1}(j) / (s_t Σ α̂_t β̂_t), over each row's band.
-            let total = bwd.scale[t] * dot;
-            if t + 1 < t_len && usable && total > 0.0 && total.is_finite() {
-                let e = &fwd.emit[(t + 1) * n..(t + 2) * n];
-                let next = &beta[(t + 1) * n..(t + 2) * n];
-                for ((wj, e), b) in w.iter_mut().zip(e).zip(next) {
-                    *wj = e * b;
-                }
-                let k = wt / total;
-                for (i, &ai) in a.iter().enumerate() {
-                    if ai == 0.0 {
-                        continue;
-                    }
-                    let (lo, hi) = spans[i];
-                    let coef = ai * k;
-                    let row = &hmm.trans[i * n + lo..i * n + hi];
-                    for ((acc, t), w) in st.trans[i * n + lo..i * n + hi]
-                        .iter_mut()
-                        .zip(row)
-                        .zip(&w[lo..hi])
-                    {
-                        *acc += coef * t * w;
-                    }
-                }
-            }
+        if !kernel.accumulate(x, wt, &mut ws, &mut acc) {
+            accumulate_log_domain(&kernel, hmm, x, wt, &mut acc);
         }
     }
-    for (m, acc) in st.emit.iter_mut().zip(acc2.chunks_exact(6)) {
-        m.occ = acc[0];
-        m.sum = vec![acc[1], acc[2]];
-        m.sum_sq = vec![acc[3], 0.0, acc[4], acc[5]];
+    let (ll, frames, weight) = (acc.ll, acc.frames, acc.weight);
+    let (start, trans, emit) = acc.finish(&kernel);
+    Stats {
+        start,
+        trans,
+        emit,
+        ll,
+        frames,
+        weight,
     }
-    st
 }
 
 /// The E-step of one sequence that the scaled pass cannot hold, from log-domain posteriors.
-fn accumulate_log_domain(
+pub(crate) fn accumulate_log_domain(
+    kernel: &Kernel,
     hmm: &GaussianHmm,
     x: &Sequence,
     wt: f64,
-    st: &mut Stats,
-    acc2: &mut [f64],
+    acc: &mut Accumulator,
 ) {
     let n = hmm.n_states();
     let (g, xi, ll) = log_domain_posteriors(hmm, x);
-    st.ll += wt * ll;
-    st.frames += wt * x.len() as f64;
-    st.weight += wt;
-    for (s, g0) in st.start.iter_mut().zip(&g[..n]) {
-        *s += wt * g0;
-    }
+    acc.ll += wt * ll;
+    acc.frames += wt * x.len() as f64;
+    acc.weight += wt;
+    let mut row = vec![0.0; acc.start.len()];
     for (t, o) in x.frames().enumerate() {
-        for j in 0..n {
-            let gj = wt * g[t * n + j];
-            if o.len() == 2 {
-                let acc = &mut acc2[6 * j..6 * j + 6];
-                acc[0] += gj;
-                acc[1] += gj * o[0];
-                acc[2] += gj * o[1];
-                acc[3] += gj * o[0] * o[0];
-                acc[4] += gj * o[0] * o[1];
-                acc[5] += gj * o[1] * o[1];
-            } else if gj > 0.0 {
-                st.emit[j].add(o, gj);
-            }
+        for (r, g) in row.iter_mut().zip(&g[t * n..(t + 1) * n]) {
+            *r = wt * g;
         }
+        acc.add_gamma(o, &row, t == 0);
     }
-    for (acc, v) in st.trans.iter_mut().zip(&xi) {
-        *acc += wt * v;
-    }
+    let weighted: Vec<f64> = xi.iter().map(|v| wt * v).collect();
+    acc.add_xi_dense(kernel, &weighted);
 }
 
 fn normalise_or_keep(row: &[f64], old: &[f64]) -> Vec<f64> {
