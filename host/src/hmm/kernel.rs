@@ -33,6 +33,23 @@ fn avx2() -> bool {
 const LANES: usize = 4;
 type Block = [f64; LANES];
 
+// Block arithmetic on values: every operand is loaded before the result is stored, so the compiler can
+// use one vector instruction per operation without proving that the blocks do not overlap.
+#[inline(always)]
+fn add(a: Block, b: Block) -> Block {
+    std::array::from_fn(|i| a[i] + b[i])
+}
+
+#[inline(always)]
+fn mul(a: Block, b: Block) -> Block {
+    std::array::from_fn(|i| a[i] * b[i])
+}
+
+#[inline(always)]
+fn splat(v: f64) -> Block {
+    [v; LANES]
+}
+
 #[inline(always)]
 fn blocks(v: &[f64]) -> &[Block] {
     v.as_chunks().0
@@ -212,12 +229,8 @@ impl Reach {
 #[inline(always)]
 fn max(v: &[f64]) -> f64 {
     let mut m = [f64::NEG_INFINITY; LANES];
-    for b in blocks(v) {
-        for i in 0..LANES {
-            if b[i] > m[i] {
-                m[i] = b[i];
-            }
-        }
+    for &b in blocks(v) {
+        m = std::array::from_fn(|i| if b[i] > m[i] { b[i] } else { m[i] });
     }
     m.into_iter()
         .fold(f64::NEG_INFINITY, |a, b| if b > a { b } else { a })
@@ -227,10 +240,8 @@ fn max(v: &[f64]) -> f64 {
 #[inline(always)]
 fn dot(a: &[f64], b: &[f64]) -> f64 {
     let mut s = [0.0; LANES];
-    for (a, b) in blocks(a).iter().zip(blocks(b)) {
-        for i in 0..LANES {
-            s[i] += a[i] * b[i];
-        }
+    for (&a, &b) in blocks(a).iter().zip(blocks(b)) {
+        s = add(s, mul(a, b));
     }
     s.iter().sum()
 }
@@ -239,20 +250,18 @@ fn dot(a: &[f64], b: &[f64]) -> f64 {
 #[inline(always)]
 fn scale(v: &mut [f64], c: f64) {
     for b in blocks_mut(v) {
-        for x in b.iter_mut() {
-            *x *= c;
-        }
+        *b = mul(*b, splat(c));
     }
 }
 
 /// `out = exp(min(l − m, 0))`.
 #[inline(always)]
 fn shifted_exp(log_b: &[f64], m: f64, out: &mut [f64]) {
-    for (o, l) in blocks_mut(out).iter_mut().zip(blocks(log_b)) {
-        for i in 0..LANES {
+    for (o, &l) in blocks_mut(out).iter_mut().zip(blocks(log_b)) {
+        *o = std::array::from_fn(|i| {
             let d = l[i] - m;
-            o[i] = exp_nonpositive(if d < 0.0 { d } else { 0.0 });
-        }
+            exp_nonpositive(if d < 0.0 { d } else { 0.0 })
+        });
     }
 }
 
@@ -365,14 +374,18 @@ impl<'a> Kernel<'a> {
             }
         } else {
             let (x, y) = (o[0], o[1]);
-            for (p, l) in self.plane.iter().zip(blocks_mut(out)) {
-                for i in 0..LANES {
+            for (&p, l) in self.plane.iter().zip(blocks_mut(out)) {
+                *l = std::array::from_fn(|i| {
                     let (a, b) = (x - p.mx[i], y - p.my[i]);
                     let (v0, v1) = (p.u00[i] * a, p.u10[i] * a + p.u11[i] * b);
                     let v = p.norm[i] - 0.5 * (v0 * v0 + v1 * v1);
                     // The floor of `Gaussian::log_density`.
-                    l[i] = if v < -1e300 { -1e300 } else { v };
-                }
+                    if v < -1e300 {
+                        -1e300
+                    } else {
+                        v
+                    }
+                });
             }
         }
         out[self.n..self.np].fill(f64::NEG_INFINITY);
@@ -386,10 +399,8 @@ impl<'a> Kernel<'a> {
         for (&o, d) in self.offsets.iter().zip(self.diags.chunks_exact(self.np)) {
             let at = (self.slack as isize + o) as usize;
             let dst = &mut wide[at..at + self.np];
-            for ((p, a), t) in blocks_mut(dst).iter_mut().zip(blocks(alpha)).zip(blocks(d)) {
-                for i in 0..LANES {
-                    p[i] += a[i] * t[i];
-                }
+            for ((p, &a), &t) in blocks_mut(dst).iter_mut().zip(blocks(alpha)).zip(blocks(d)) {
+                *p = add(*p, mul(a, t));
             }
         }
     }
@@ -401,10 +412,8 @@ impl<'a> Kernel<'a> {
         for (&o, d) in self.offsets.iter().zip(self.diags.chunks_exact(self.np)) {
             let at = (self.slack as isize + o) as usize;
             let src = &wide[at..at + self.np];
-            for ((r, t), w) in blocks_mut(out).iter_mut().zip(blocks(d)).zip(blocks(src)) {
-                for i in 0..LANES {
-                    r[i] += t[i] * w[i];
-                }
+            for ((r, &t), &w) in blocks_mut(out).iter_mut().zip(blocks(d)).zip(blocks(src)) {
+                *r = add(*r, mul(t, w));
             }
         }
     }
@@ -416,15 +425,13 @@ impl<'a> Kernel<'a> {
     fn step(&self, pred: &[f64], log_b: &[f64], emit: &mut [f64], alpha: &mut [f64]) -> (f64, f64) {
         let mut m = max(log_b);
         let mut c = [0.0; LANES];
-        for ((a, p), e) in blocks_mut(alpha)
+        for ((a, &p), &e) in blocks_mut(alpha)
             .iter_mut()
             .zip(blocks(pred))
             .zip(blocks(emit))
         {
-            for i in 0..LANES {
-                a[i] = p[i] * e[i];
-                c[i] += a[i];
-            }
+            *a = mul(p, e);
+            c = add(c, *a);
         }
         let mut c: f64 = c.iter().sum();
         if c < UNDERFLOW {
@@ -624,14 +631,12 @@ impl<'a> Kernel<'a> {
             if t + 1 < t_len {
                 std::mem::swap(&mut beta, &mut next);
                 let e = &ws.emit[(t + 1) * np..(t + 2) * np];
-                for ((w, e), b) in blocks_mut(&mut ws.wide[slack..slack + np])
+                for ((w, &e), &b) in blocks_mut(&mut ws.wide[slack..slack + np])
                     .iter_mut()
                     .zip(blocks(e))
                     .zip(blocks(next))
                 {
-                    for i in 0..LANES {
-                        w[i] = e[i] * b[i];
-                    }
+                    *w = mul(e, b);
                 }
                 self.pull_back(&ws.wide, beta);
                 let top = max(beta);
@@ -649,10 +654,8 @@ impl<'a> Kernel<'a> {
             if usable && total > 0.0 && total.is_finite() {
                 // ξ_t(i, i+k) = α̂_t(i) a_{i,i+k} w(i+k) / (s_t Σ α̂_t β̂_t).
                 let k = wt / total;
-                for (s, a) in blocks_mut(weighted).iter_mut().zip(blocks(a)) {
-                    for i in 0..LANES {
-                        s[i] = a[i] * k;
-                    }
+                for (s, &a) in blocks_mut(weighted).iter_mut().zip(blocks(a)) {
+                    *s = mul(a, splat(k));
                 }
                 for ((&o, d), xi) in self
                     .offsets
@@ -662,25 +665,21 @@ impl<'a> Kernel<'a> {
                 {
                     let at = (slack as isize + o) as usize;
                     let src = &ws.wide[at..at + np];
-                    for (((x, s), d), w) in blocks_mut(xi)
+                    for (((x, &s), &d), &w) in blocks_mut(xi)
                         .iter_mut()
                         .zip(blocks(weighted))
                         .zip(blocks(d))
                         .zip(blocks(src))
                     {
-                        for i in 0..LANES {
-                            x[i] += s[i] * d[i] * w[i];
-                        }
+                        *x = add(*x, mul(mul(s, d), w));
                     }
                 }
             }
             // γ_t = α̂ β̂ / Σ α̂ β̂, or α̂ where the product vanishes.
             if usable {
                 let inv = wt / dot;
-                for ((g, a), b) in blocks_mut(g).iter_mut().zip(blocks(a)).zip(blocks(beta)) {
-                    for i in 0..LANES {
-                        g[i] = a[i] * b[i] * inv;
-                    }
+                for ((g, &a), &b) in blocks_mut(g).iter_mut().zip(blocks(a)).zip(blocks(beta)) {
+                    *g = mul(mul(a, b), splat(inv));
                 }
             } else {
                 for (g, &a) in g.iter_mut().zip(a) {
@@ -741,17 +740,15 @@ impl Accumulator {
             }
         }
         if self.moments.is_empty() {
-            let (x, y) = (o[0], o[1]);
-            for (m, g) in self.plane.iter_mut().zip(blocks(g)) {
-                for i in 0..LANES {
-                    let (gx, gy) = (g[i] * x, g[i] * y);
-                    m.occ[i] += g[i];
-                    m.sx[i] += gx;
-                    m.sy[i] += gy;
-                    m.sxx[i] += gx * x;
-                    m.sxy[i] += gx * y;
-                    m.syy[i] += gy * y;
-                }
+            let (x, y) = (splat(o[0]), splat(o[1]));
+            for (m, &g) in self.plane.iter_mut().zip(blocks(g)) {
+                let (gx, gy) = (mul(g, x), mul(g, y));
+                m.occ = add(m.occ, g);
+                m.sx = add(m.sx, gx);
+                m.sy = add(m.sy, gy);
+                m.sxx = add(m.sxx, mul(gx, x));
+                m.sxy = add(m.sxy, mul(gx, y));
+                m.syy = add(m.syy, mul(gy, y));
             }
         } else {
             for (m, &g) in self.moments.iter_mut().zip(g) {
