@@ -4,8 +4,8 @@
 //! goal is reached, then moves on to the next. Every pose tried and where the camera saw the hand is a
 //! visuomotor pair for the inverse model.
 //!
-//! Each batch of perturbations is one motor program (each pose held for two keyframes, the hand measured
-//! at the end of the hold), so babbling runs through the same upload-and-play path as performing. Besides
+//! Each batch of perturbations is one motor program (each pose moved to, then held while the hand
+//! settles, the hand measured at the end of the hold), so babbling runs through the same upload-and-play path as performing. Besides
 //! the random perturbations, a batch tries one step along a local linear estimate of the visuomotor map
 //! fitted to the previous batch: that is what makes the search converge in a few batches per goal.
 
@@ -28,8 +28,12 @@ pub struct BabbleConfig {
     pub max_batches_per_goal: usize,
     /// A goal is reached when the hand is this close, pixels.
     pub tolerance_px: f64,
-    /// Keyframes a second of a batch (each pose lasts two keyframes: move, then hold).
+    /// Keyframes a second of a batch.
     pub rate_hz: u16,
+    /// Keyframes each pose of a batch lasts (at least 2): the first moves to it, the rest hold it while
+    /// the hand settles, and the hand is measured at the end. With 2 (a 125 ms hold) the hand was still
+    /// swinging: the settled position of the poses kept was up to 10 px from where the camera had seen them.
+    pub keyframes_per_pose: usize,
     /// Pulse range babbling stays in.
     pub min_us: u16,
     /// See `min_us`.
@@ -46,6 +50,7 @@ impl Default for BabbleConfig {
             max_batches_per_goal: 10,
             tolerance_px: 3.0,
             rate_hz: 8,
+            keyframes_per_pose: 3,
             min_us: 1000,
             max_us: 2000,
             seed: 11,
@@ -79,6 +84,8 @@ pub struct BabbleReport {
     pub goal_errors: Vec<f64>,
     /// Robot time spent playing, seconds.
     pub body_seconds: f64,
+    /// Robot time spent practising the program made from it (see `perform::learn_program`), seconds.
+    pub rehearsal_seconds: f64,
 }
 
 /// Where the hand is under `pose` (held for a second).
@@ -96,13 +103,18 @@ fn try_batch(
     body: &mut impl Body,
     poses: &[Pose],
     rate_hz: u16,
+    per_pose: usize,
 ) -> Result<Vec<[f64; 2]>, MotorError> {
-    let keyframes: Vec<Pose> = poses.iter().flat_map(|p| [*p, *p]).collect();
+    let per_pose = per_pose.max(2);
+    let keyframes: Vec<Pose> = poses
+        .iter()
+        .flat_map(|p| std::iter::repeat_n(*p, per_pose))
+        .collect();
     let period = 1000.0 / rate_hz as f64;
     let frames = body.play(&keyframes, rate_hz, 20.0)?;
     (0..poses.len())
         .map(|k| {
-            let end = (2 * k + 1) as f64 * period;
+            let end = (per_pose * (k + 1) - 1) as f64 * period;
             mean_position(&frames, end - 0.45 * period, end + 15.0).ok_or_else(|| {
                 MotorError::Camera {
                     path: "(body)".into(),
@@ -171,6 +183,7 @@ pub fn babble(
         reached: 0,
         goal_errors: Vec::new(),
         body_seconds: 1.0,
+        rehearsal_seconds: 0.0,
     };
     let mut jac: Option<DMatrix<f64>> = None;
     for &goal in goals {
@@ -193,10 +206,11 @@ pub fn babble(
                 deltas.push(step.map(|v| v / 2.0));
             }
             let poses: Vec<Pose> = deltas.iter().map(|d| offset(&pose, d, cfg)).collect();
-            let seen = try_batch(body, &poses, cfg.rate_hz)?;
+            let seen = try_batch(body, &poses, cfg.rate_hz, cfg.keyframes_per_pose)?;
             report.batches += 1;
             report.steps += poses.len();
-            report.body_seconds += (2 * poses.len()) as f64 / cfg.rate_hz as f64 + 0.02;
+            report.body_seconds +=
+                (cfg.keyframes_per_pose.max(2) * poses.len()) as f64 / cfg.rate_hz as f64 + 0.02;
             let applied: Vec<[f64; CHANNELS]> = poses
                 .iter()
                 .map(|p| std::array::from_fn(|c| p[c] as f64 - pose[c] as f64))

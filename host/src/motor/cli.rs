@@ -99,14 +99,16 @@ pub fn run_babble(a: &BabbleArgs) -> Result<()> {
         let centre = observe(&mut body, rest, cfg.babble.rate_hz)?;
         let (program, report) = learn_program(&mut body, id, &hmm, rest, centre, &cfg)?;
         println!(
-            "{name}: babbling {} perturbation steps in {} batches, {}/{} goals within {} px, {:.1} s ({:.1} s of playing); program {} keyframes at {} Hz",
+            "{name}: babbling {} perturbation steps in {} batches, {}/{} goals within {} px, {:.0} s of playing; {} practice rounds {:.0} s; {:.1} s in all; program {} keyframes at {} Hz",
             report.steps,
             report.batches,
             report.reached,
             report.goal_errors.len(),
             cfg.babble.tolerance_px,
-            wall.elapsed().as_secs_f64(),
             report.body_seconds,
+            cfg.rehearsals,
+            report.rehearsal_seconds,
+            wall.elapsed().as_secs_f64(),
             program.keyframes.len(),
             program.rate_hz
         );

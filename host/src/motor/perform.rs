@@ -29,6 +29,14 @@ pub struct PlanConfig {
     pub train: TrainConfig,
     /// Babbling.
     pub babble: BabbleConfig,
+    /// Goals babbling adds past each end of the path, this far beyond it along the path's direction
+    /// there (pixels), so that the inverse model interpolates at the ends instead of extrapolating.
+    pub beyond_ends_px: f64,
+    /// Practice rounds after babbling: each plays the program and re-aims every point by where the hand
+    /// missed it; the program that played best is kept.
+    pub rehearsals: usize,
+    /// How much of the miss a practice round re-aims by.
+    pub rehearsal_gain: f64,
 }
 
 impl Default for PlanConfig {
@@ -41,6 +49,9 @@ impl Default for PlanConfig {
             lead_in_seconds: 1.0,
             train: TrainConfig::default(),
             babble: BabbleConfig::default(),
+            beyond_ends_px: 6.0,
+            rehearsals: 3,
+            rehearsal_gain: 0.8,
         }
     }
 }
@@ -100,7 +111,8 @@ pub fn along(path: &[[f64; 2]], n: usize) -> Vec<[f64; 2]> {
         .collect()
 }
 
-/// Babbles along a concept's path (from `start`, whose image is `centre`) and makes its program.
+/// Babbles along a concept's path (from `start`, whose image is `centre`), trains the inverse model,
+/// makes the program and practises it.
 pub fn learn_program(
     body: &mut impl Body,
     concept: ConceptId,
@@ -115,7 +127,22 @@ pub fn learn_program(
         .iter()
         .map(|p| [offset[0] + scale * p[0], offset[1] + scale * p[1]])
         .collect();
-    let report = babble(body, start, &along(&px, cfg.goals), &cfg.babble)?;
+    let mut goals = along(&px, cfg.goals);
+    if cfg.beyond_ends_px > 0.0 && goals.len() >= 3 {
+        let beyond = |a: [f64; 2], b: [f64; 2]| {
+            let d = super::dist(a, b).max(1e-9);
+            let k = cfg.beyond_ends_px / d;
+            [a[0] + (a[0] - b[0]) * k, a[1] + (a[1] - b[1]) * k]
+        };
+        let n = goals.len();
+        let (first, last) = (
+            beyond(goals[0], goals[2]),
+            beyond(goals[n - 1], goals[n - 3]),
+        );
+        goals.insert(0, first);
+        goals.push(last);
+    }
+    let mut report = babble(body, start, &goals, &cfg.babble)?;
     let inputs: Vec<Vec<f64>> = report.pairs.iter().map(|p| p.xy.to_vec()).collect();
     let targets: Vec<Vec<f64>> = report
         .pairs
@@ -123,18 +150,15 @@ pub fn learn_program(
         .map(|p| p.pose.iter().map(|&v| v as f64).collect())
         .collect();
     let inverse = Mlp::train(&inputs, &targets, &cfg.train);
-    let poses: Vec<Pose> = px
-        .iter()
-        .map(|p| {
-            let out = inverse.predict(p);
-            std::array::from_fn(|c| {
-                out[c]
-                    .round()
-                    .clamp(cfg.babble.min_us as f64, cfg.babble.max_us as f64)
-                    as u16
-            })
+    let pose_of = |p: &[f64; 2]| -> Pose {
+        let out = inverse.predict(p);
+        std::array::from_fn(|c| {
+            out[c]
+                .round()
+                .clamp(cfg.babble.min_us as f64, cfg.babble.max_us as f64) as u16
         })
-        .collect();
+    };
+    let poses: Vec<Pose> = px.iter().map(pose_of).collect();
     // As fast as the servos comfortably follow, but no faster than `min_seconds` allows.
     let biggest = poses
         .windows(2)
@@ -146,17 +170,43 @@ pub fn learn_program(
     let by_time = (poses.len() - 1) as f64 / cfg.min_seconds;
     let rate_hz = by_speed.min(by_time).floor().clamp(1.0, 200.0) as u16;
     let lead_in = (cfg.lead_in_seconds * rate_hz as f64).ceil() as usize;
-    let mut keyframes = vec![poses[0]; lead_in];
-    keyframes.extend(&poses);
-    let program = MotorProgram {
-        concept,
-        rate_hz,
-        lead_in,
-        keyframes,
-        scale,
-        offset,
-        inverse,
+    let program_for = |poses: &[Pose]| {
+        let mut keyframes = vec![poses[0]; lead_in];
+        keyframes.extend(poses);
+        MotorProgram {
+            concept,
+            rate_hz,
+            lead_in,
+            keyframes,
+            scale,
+            offset,
+            inverse: inverse.clone(),
+        }
     };
+    // Practice (still open loop while playing): play the program, then aim each point off by where the
+    // hand missed it, through the same inverse model. The inverse model alone leaves errors of a pixel
+    // or two where its data are sparse or noisy (corners, the ends), enough to make a tick look like a
+    // chevron to the learner.
+    let mut program = program_for(&poses);
+    let mut aims = px.clone();
+    let mut best: Option<(f64, MotorProgram)> = None;
+    for round in 0..=cfg.rehearsals {
+        let p = perform_path(body, &program, &path)?;
+        report.rehearsal_seconds += program.duration().as_secs_f64() + 0.4;
+        if best.as_ref().is_none_or(|b| p.rms_error_fraction < b.0) {
+            best = Some((p.rms_error_fraction, program.clone()));
+        }
+        if round == cfg.rehearsals {
+            break;
+        }
+        for ((aim, want), seen) in aims.iter_mut().zip(&px).zip(&p.performed) {
+            let seen = [offset[0] + scale * seen[0], offset[1] + scale * seen[1]];
+            aim[0] += cfg.rehearsal_gain * (want[0] - seen[0]);
+            aim[1] += cfg.rehearsal_gain * (want[1] - seen[1]);
+        }
+        program = program_for(&aims.iter().map(pose_of).collect::<Vec<_>>());
+    }
+    let program = best.expect("at least one performance").1;
     Ok((program, report))
 }
 
@@ -277,7 +327,16 @@ pub fn perform(
     program: &MotorProgram,
     hmm: &GaussianHmm,
 ) -> Result<Performance, MotorError> {
-    let target = target_path(hmm);
+    perform_path(body, program, &target_path(hmm))
+}
+
+/// Plays a program open loop and measures it against `target` (in the demonstrations' frame).
+pub fn perform_path(
+    body: &mut impl Body,
+    program: &MotorProgram,
+    target: &[[f64; 2]],
+) -> Result<Performance, MotorError> {
+    let target = target.to_vec();
     let period = 1000.0 / program.rate_hz as f64;
     let frames = body.play(&program.keyframes, program.rate_hz, 400.0)?;
     if frames.len() < 4 {

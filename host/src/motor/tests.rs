@@ -36,12 +36,15 @@ fn babbling_reaches_its_temporary_goals_within_the_tolerance() {
 }
 
 /// The issue's figures: for every concept learned from the relational set, babble, then perform it five
-/// times; the RMS error fraction and whether the learner recognises its own performance. Slow (about a
-/// minute): `cargo test --release -p marionette-host --lib motor::tests::figures -- --ignored --nocapture`.
+/// times; the RMS error fraction and whether the learner recognises its own performance. Repeated over
+/// several camera seed sets (the plant's pixel noise, hence babbling and every performance, differ), so the
+/// figure is not one seed's luck. Slow (a few minutes):
+/// `cargo test --release -p marionette-host --lib motor::tests::figures -- --ignored --nocapture`.
 #[test]
 #[ignore]
 fn figures_on_the_relational_set() {
-    use super::perform::{concept_hmm, learn_program, perceive, perform, PlanConfig};
+    use super::perform::{concept_hmm, learn_program, perceive, perform, target_path, PlanConfig};
+    use crate::data::features::displacements;
     use crate::learner::{Learner, LearnerConfig, OracleTeacher};
     let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
         .join("../../shared/data/dollar1/relational.jsonl");
@@ -53,47 +56,84 @@ fn figures_on_the_relational_set() {
         teacher.present(&d.concept);
         learner.observe(&feats.extract(d), &mut teacher).unwrap();
     }
+    let name = |id| {
+        learner
+            .memory
+            .concept(id)
+            .map(|c| c.name.clone())
+            .unwrap_or_default()
+    };
     let cfg = PlanConfig::default();
-    let (mut worst, mut recognised, mut total) = (0.0f64, 0, 0);
-    for concept in learner.memory.concepts.clone() {
-        let hmm = concept_hmm(&learner.memory, concept.id).unwrap().clone();
-        let mut body = SimBody::new(concept.id as u64);
-        let rest = [1500; CHANNELS];
-        let centre = observe(&mut body, rest, 8).unwrap();
-        let wall = std::time::Instant::now();
-        let (program, report) =
-            learn_program(&mut body, concept.id, &hmm, rest, centre, &cfg).unwrap();
-        let babble_wall = wall.elapsed().as_secs_f64();
-        let mut errors = Vec::new();
-        for _ in 0..5 {
-            let p = perform(&mut body, &program, &hmm).unwrap();
-            let guess = learner.recall(&perceive(&p.performed)).map(|r| r.concept);
-            recognised += usize::from(guess == Some(concept.id));
-            total += 1;
-            errors.push(p.rms_error_fraction);
-        }
-        let max = errors.iter().copied().fold(0.0, f64::max);
-        worst = worst.max(max);
+    // The generated targets themselves, as the learner sees them.
+    for concept in &learner.memory.concepts {
+        let hmm = concept_hmm(&learner.memory, concept.id).unwrap();
+        let target = target_path(hmm);
+        let raw = learner.recall(&displacements(&target)).map(|r| r.concept);
+        let smoothed = learner.recall(&perceive(&target)).map(|r| r.concept);
         println!(
-            "{:>10}: rms_error_fraction max {:.3} mean {:.3}; babbling {} steps, {} batches, {}/{} goals, {:.0} s robot time ({:.1} s wall); {} keyframes at {} Hz",
+            "{:>10}: target {} frames, recognised as {} (raw), {} (perceived)",
             concept.name,
-            max,
-            errors.iter().sum::<f64>() / 5.0,
-            report.steps,
-            report.batches,
-            report.reached,
-            report.goal_errors.len(),
-            report.body_seconds,
-            babble_wall,
-            program.keyframes.len(),
-            program.rate_hz
+            target.len(),
+            raw.map(name).unwrap_or_default(),
+            smoothed.map(name).unwrap_or_default()
         );
     }
-    println!("worst rms_error_fraction {worst:.3}; self-recognition {recognised}/{total}");
+    let (mut worst, mut best) = (0.0f64, f64::INFINITY);
+    let (mut all_recognised, mut all_total) = (0, 0);
+    let mut lowest_set = 1.0f64;
+    // Camera seed = concept id + the set's offset.
+    for offset in [0u64, 100, 200, 300] {
+        let (mut recognised, mut total) = (0, 0);
+        for concept in learner.memory.concepts.clone() {
+            let hmm = concept_hmm(&learner.memory, concept.id).unwrap().clone();
+            let mut body = SimBody::new(concept.id as u64 + offset);
+            let rest = [1500; CHANNELS];
+            let centre = observe(&mut body, rest, 8).unwrap();
+            let wall = std::time::Instant::now();
+            let (program, report) =
+                learn_program(&mut body, concept.id, &hmm, rest, centre, &cfg).unwrap();
+            let babble_wall = wall.elapsed().as_secs_f64();
+            let mut errors = Vec::new();
+            let mut guesses = Vec::new();
+            for _ in 0..5 {
+                let p = perform(&mut body, &program, &hmm).unwrap();
+                let guess = learner.recall(&perceive(&p.performed)).map(|r| r.concept);
+                recognised += usize::from(guess == Some(concept.id));
+                total += 1;
+                errors.push(p.rms_error_fraction);
+                guesses.push(guess.map(name).unwrap_or_default());
+            }
+            let max = errors.iter().copied().fold(0.0, f64::max);
+            worst = worst.max(max);
+            best = errors.iter().copied().fold(best, f64::min);
+            println!(
+                "seeds +{offset:<3} {:>10}: rms_error_fraction max {:.3} mean {:.3}; recognised as {:?}; babbling {} steps, {} batches, {}/{} goals, {:.0} s robot time, practice {:.0} s ({:.1} s wall); {} keyframes at {} Hz",
+                concept.name,
+                max,
+                errors.iter().sum::<f64>() / 5.0,
+                guesses,
+                report.steps,
+                report.batches,
+                report.reached,
+                report.goal_errors.len(),
+                report.body_seconds,
+                report.rehearsal_seconds,
+                babble_wall,
+                program.keyframes.len(),
+                program.rate_hz
+            );
+        }
+        println!("seeds +{offset}: self-recognition {recognised}/{total}");
+        lowest_set = lowest_set.min(recognised as f64 / total as f64);
+        all_recognised += recognised;
+        all_total += total;
+    }
+    println!(
+        "rms_error_fraction {best:.3}..{worst:.3}; self-recognition {all_recognised}/{all_total}, lowest seed set {:.1} %",
+        100.0 * lowest_set
+    );
     assert!(worst <= 0.10, "the issue asks for at most 0.10");
-    // The issue asks for 90%: measured 29/30 with these camera seeds, 25/30 with others (seed + 100);
-    // guard the lower level.
-    assert!(recognised as f64 >= 0.8 * total as f64);
+    assert!(lowest_set >= 0.9, "the issue asks for 90 %");
 }
 
 #[test]
