@@ -50,6 +50,14 @@ pub enum Entry {
         /// Its name.
         name: String,
     },
+    /// Babbling made a motor program for a concept while demo `demo` was being learned (journaled as
+    /// soon as it is made, so that a resumed session does not babble for it again).
+    Motor {
+        /// Index in the data file.
+        demo: usize,
+        /// The program (with its inverse model).
+        program: Box<crate::motor::MotorProgram>,
+    },
     /// Demo `demo` is learned and the memory saved.
     Learned {
         /// Index in the data file.

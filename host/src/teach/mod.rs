@@ -203,6 +203,34 @@ fn plan(
     Ok((*start_seen, done, replay))
 }
 
+/// The motor programs the journal's last session made.
+fn journaled_programs(
+    journal_path: &Path,
+) -> Result<Vec<crate::motor::MotorProgram>, SessionError> {
+    let entries = Journal::read(journal_path)?;
+    let start = entries
+        .iter()
+        .rposition(|e| matches!(e, Entry::Session { .. }))
+        .unwrap_or(0);
+    Ok(entries[start..]
+        .iter()
+        .filter_map(|e| match e {
+            Entry::Motor { program, .. } => Some((**program).clone()),
+            _ => None,
+        })
+        .collect())
+}
+
+/// Gives every concept of `memory` without a motor program the one `programs` holds for it (concept ids
+/// are the same on replay: the learner replays the journaled scores and judgments exactly).
+fn restore_programs(memory: &mut Memory, programs: &[crate::motor::MotorProgram]) {
+    for p in programs {
+        if memory.concept(p.concept).is_some() && memory.motor.program(p.concept).is_none() {
+            memory.motor.set(p.clone());
+        }
+    }
+}
+
 /// Teaches `demos` in order. The memory at `memory_path` (or a new one) is saved after every demo; the
 /// journal lives beside it. With `resume`, an interrupted session goes on where the memory file stopped.
 #[allow(clippy::too_many_arguments)]
@@ -228,6 +256,13 @@ pub fn teach(
             start_seen,
         })?;
     }
+    // Programs babbled in the interrupted run that its last saved memory does not hold yet.
+    let babbled = if resume {
+        journaled_programs(&journal_path)?
+    } else {
+        Vec::new()
+    };
+    restore_programs(&mut memory, &babbled);
     robot.sync(&memory)?;
     let mut summary = SessionSummary {
         first_demo: first,
@@ -293,7 +328,20 @@ pub fn teach(
             return Err(e);
         }
         memory = learner.memory;
-        robot.babble_new(&mut memory)?;
+        restore_programs(&mut memory, &babbled);
+        let mut journal_error = None;
+        robot.babble_new(&mut memory, &mut |program| {
+            let entry = Entry::Motor {
+                demo: i,
+                program: Box::new(program.clone()),
+            };
+            if let Err(e) = journal.append(&entry) {
+                journal_error.get_or_insert(e);
+            }
+        })?;
+        if let Some(e) = journal_error {
+            return Err(e.into());
+        }
         memory.save(memory_path)?;
         journal.append(&Entry::Learned { demo: i })?;
         summary
@@ -307,4 +355,90 @@ pub fn teach(
     summary.wm = memory.wm_size();
     summary.ltm = memory.ltm_size();
     Ok(summary)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::learner::Concept;
+    use crate::motor::mlp::{Mlp, TrainConfig};
+    use crate::motor::{MotorProgram, CHANNELS};
+
+    fn program(concept: ConceptId, us: u16) -> MotorProgram {
+        MotorProgram {
+            concept,
+            rate_hz: 5,
+            lead_in: 1,
+            keyframes: vec![[us; CHANNELS]; 3],
+            scale: 0.5,
+            offset: [300.0, 200.0],
+            inverse: Mlp::train(
+                &[vec![0.0, 0.0], vec![1.0, 1.0]],
+                &[vec![1500.0; CHANNELS], vec![1600.0; CHANNELS]],
+                &TrainConfig {
+                    epochs: 2,
+                    ..TrainConfig::default()
+                },
+            ),
+        }
+    }
+
+    #[test]
+    fn a_resumed_session_takes_the_journaled_motor_programs_instead_of_babbling_again() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("m.journal");
+        let mut journal = Journal::open(&path).unwrap();
+        // An older session's program is not this session's.
+        journal
+            .append(&Entry::Session {
+                data: "old".into(),
+                demos: 1,
+                start_seen: 0,
+            })
+            .unwrap();
+        journal
+            .append(&Entry::Motor {
+                demo: 0,
+                program: Box::new(program(0, 1100)),
+            })
+            .unwrap();
+        journal
+            .append(&Entry::Session {
+                data: "d".into(),
+                demos: 4,
+                start_seen: 1,
+            })
+            .unwrap();
+        for (demo, p) in [(1, program(0, 1200)), (2, program(1, 1300))] {
+            journal
+                .append(&Entry::Motor {
+                    demo,
+                    program: Box::new(p),
+                })
+                .unwrap();
+        }
+        drop(journal);
+        let programs = journaled_programs(&path).unwrap();
+        assert_eq!(programs, vec![program(0, 1200), program(1, 1300)]);
+
+        // The saved memory knows concept 0 (with its program) and 2; concept 1 is made again on replay.
+        let mut memory = Memory::new(LearnerConfig::default(), 1);
+        for (id, name) in [(0, "a"), (2, "c")] {
+            memory.concepts.push(Concept {
+                id,
+                name: name.into(),
+            });
+        }
+        memory.motor.set(program(0, 1400));
+        restore_programs(&mut memory, &programs);
+        assert_eq!(memory.motor.program(0), Some(&program(0, 1400)), "kept");
+        assert!(memory.motor.program(1).is_none(), "no such concept yet");
+        assert!(memory.motor.program(2).is_none(), "never babbled");
+        memory.concepts.push(Concept {
+            id: 1,
+            name: "b".into(),
+        });
+        restore_programs(&mut memory, &programs);
+        assert_eq!(memory.motor.program(1), Some(&program(1, 1300)));
+    }
 }

@@ -43,9 +43,13 @@ pub trait Robot {
     fn perform(&mut self, concept: ConceptId) -> Result<bool, RobotError>;
     /// Brings the robot's tables in step with `memory`.
     fn sync(&mut self, memory: &Memory) -> Result<(), RobotError>;
-    /// Makes motor programs (by babbling) for concepts that have none, into `memory` (Figure 3, line 27).
-    /// A robot without a camera makes none.
-    fn babble_new(&mut self, _memory: &mut Memory) -> Result<(), RobotError> {
+    /// Makes motor programs (by babbling) for concepts that have none, into `memory` (Figure 3, line 27),
+    /// handing each to `made` as soon as it is made. A robot without a camera makes none.
+    fn babble_new(
+        &mut self,
+        _memory: &mut Memory,
+        _made: &mut dyn FnMut(&crate::motor::MotorProgram),
+    ) -> Result<(), RobotError> {
         Ok(())
     }
 }
@@ -172,7 +176,11 @@ impl<T: Transport> Robot for DeviceRobot<T> {
         self.push_motor(memory)
     }
 
-    fn babble_new(&mut self, memory: &mut Memory) -> Result<(), RobotError> {
+    fn babble_new(
+        &mut self,
+        memory: &mut Memory,
+        made: &mut dyn FnMut(&crate::motor::MotorProgram),
+    ) -> Result<(), RobotError> {
         use crate::motor::{babble::observe, device_body::DeviceBody, perform};
         let Some(camera) = &self.camera else {
             return Ok(());
@@ -195,6 +203,7 @@ impl<T: Transport> Robot for DeviceRobot<T> {
             };
             let centre = observe(&mut body, rest, cfg.babble.rate_hz)?;
             let (program, _) = perform::learn_program(&mut body, id, &hmm, rest, centre, &cfg)?;
+            made(&program);
             memory.motor.set(program);
         }
         Ok(())
