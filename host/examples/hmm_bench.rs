@@ -47,13 +47,19 @@ fn main() {
     }
     let (model, report) = fitted.unwrap();
     let frames: usize = train.iter().map(|s| s.len()).sum();
-    let mut score_best = f64::INFINITY;
-    let mut total = 0.0;
+    // Scoring many sequences: `log_likelihoods` (four at a time, one per vector lane), and one
+    // `log_likelihood` call per sequence; both give every sequence's own log-likelihood.
+    let (mut score_best, mut single_best) = (f64::INFINITY, f64::INFINITY);
+    let (mut total, mut single_total) = (0.0, 0.0);
     for _ in 0..5 {
         let t = Instant::now();
-        total = score.iter().map(|s| model.log_likelihood(s)).sum::<f64>();
+        total = model.log_likelihoods(&score).iter().sum::<f64>();
         score_best = score_best.min(t.elapsed().as_secs_f64());
+        let t = Instant::now();
+        single_total = score.iter().map(|s| model.log_likelihood(s)).sum::<f64>();
+        single_best = single_best.min(t.elapsed().as_secs_f64());
     }
+    assert!((total - single_total).abs() <= 1e-9 * total.abs());
     let score_frames: usize = score.iter().map(|s| s.len()).sum();
     let out = json!({
         "n_states": init.n_states(),
@@ -72,6 +78,7 @@ fn main() {
             "seconds_per_iteration": fit_best / iters as f64,
             "final_log_likelihood_per_frame": report.log_likelihood / frames as f64,
             "score_seconds": score_best,
+            "score_seconds_one_call_each": single_best,
             "score_total": total,
             "score_frames": score_frames,
         }

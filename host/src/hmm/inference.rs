@@ -5,7 +5,6 @@
 //! underflows (a frame far from every reachable state), the frame is redone in the log domain, so a finite
 //! input always gives a finite log-likelihood. The firmware's streaming scorer runs the same recursion in f32.
 
-use super::kernel::Kernel;
 use super::{GaussianHmm, Sequence};
 
 /// A frame whose scaled mass falls below this is recomputed in the log domain.
@@ -35,6 +34,47 @@ impl Forward {
     pub fn log_likelihood(&self) -> f64 {
         self.log_scale.iter().sum()
     }
+}
+
+/// One forward step: from the predicted distribution `pred` and the frame's log-densities, writes the
+/// normalised `alpha` and returns `(log scale, shift)`.
+#[inline]
+fn step(pred: &[f64], logb: &[f64], alpha: &mut [f64]) -> (f64, f64) {
+    let mut m = f64::NEG_INFINITY;
+    for (p, &l) in pred.iter().zip(logb) {
+        if *p > 0.0 && l > m {
+            m = l;
+        }
+    }
+    let mut c = 0.0;
+    for ((a, p), &l) in alpha.iter_mut().zip(pred).zip(logb) {
+        // States that cannot be occupied (p = 0) may have l > m: they stay at zero (and cost no exp).
+        *a = if *p > 0.0 { p * (l - m).exp() } else { 0.0 };
+        c += *a;
+    }
+    if c < UNDERFLOW {
+        // Log-domain redo of this frame: l_j = ln pred_j + log b_j, shifted by their maximum.
+        let mut lm = f64::NEG_INFINITY;
+        for (a, (p, &l)) in alpha.iter_mut().zip(pred.iter().zip(logb)) {
+            *a = if *p > 0.0 {
+                p.ln() + l
+            } else {
+                f64::NEG_INFINITY
+            };
+            lm = lm.max(*a);
+        }
+        c = 0.0;
+        for a in alpha.iter_mut() {
+            *a = (*a - lm).exp();
+            c += *a;
+        }
+        m = lm;
+    }
+    let inv = 1.0 / c;
+    for a in alpha.iter_mut() {
+        *a *= inv;
+    }
+    (m + c.ln(), m)
 }
 
 /// The columns `[lo, hi)` outside which each row of `trans` is zero (a left-to-right model's band).
@@ -127,7 +167,34 @@ impl Reach {
 /// of tight models do). So the pass tracks which states are reachable at all, and when one of them drops to
 /// exactly 0 the sequence is scored again in the log domain, which is exact.
 pub fn log_likelihood(hmm: &GaussianHmm, x: &Sequence) -> f64 {
-    Kernel::new(hmm).log_likelihood(x)
+    let n = hmm.n_states();
+    let mut buf = vec![0.0; 3 * n];
+    let (alpha, rest) = buf.split_at_mut(n);
+    let (pred, logb) = rest.split_at_mut(n);
+    let spans = row_spans(hmm.trans(), n);
+    let mut reach = Reach::new(hmm);
+    pred.copy_from_slice(hmm.start());
+    let mut ll = 0.0;
+    let mut prev = vec![0.0; n];
+    for (t, o) in x.frames().enumerate() {
+        if t > 0 {
+            predict(alpha, hmm.trans(), &spans, pred);
+            reach.advance(hmm.trans(), &spans);
+        }
+        for ((l, g), p) in logb.iter_mut().zip(hmm.states()).zip(pred.iter()) {
+            // `step` ignores the densities of states that cannot be occupied.
+            *l = if *p > 0.0 { g.log_density(o) } else { 0.0 };
+        }
+        prev.copy_from_slice(alpha);
+        let ll_prev = ll;
+        ll += step(pred, logb, alpha).0;
+        if reach.lost(alpha) {
+            // Go on in the log domain from the last frame that held every path: ln α_{t−1} = ln α̂ + ll.
+            let from = (t > 0).then(|| prev.iter().map(|a| a.ln() + ll_prev).collect());
+            return log_domain_from(hmm, x, t, from);
+        }
+    }
+    ll
 }
 
 /// The forward algorithm entirely in the log domain (`ln α`, log-sum-exp over each row's band): slower,

@@ -1,40 +1,29 @@
-//! The hot loops of scoring and of Baum-Welch's E-step, over a form of the model laid out for them.
+//! The hot loops of scoring and of Baum-Welch's E-step: four sequences at a time, one per vector lane.
 //!
-//! [`inference`](super::inference) holds the plain algorithms; this module runs the same recursions (the
-//! scaled forward pass with a per-frame shift, the backward pass rescaled per frame) laid out for speed:
-//! - states are padded to a multiple of four and every per-state loop goes over blocks of four with a
-//!   constant inner bound, so that the compiler vectorises it and checks no bounds;
-//! - the shifted emissions `exp(log b_j − m_t)` use a branch-free `exp` that vectorises with them (libm's is a
-//!   call per value);
-//! - 2-D emission parameters are stored parameter-major within each block, so a frame's log-densities are
-//!   one vector loop rather than a call per state;
-//! - transitions are stored as diagonals `d_k[i] = a_{i,i+k}` (a left-to-right model has two), applied as
-//!   shifted vector loops over buffers with `slack` zeros on either side;
-//! - the backward pass and the sufficient statistics run in one sweep, reusing `e_{t+1} β̂_{t+1}` for both,
-//!   and buffers are reused from one sequence to the next.
+//! [`inference`](super::inference) holds the plain algorithms, one sequence at a time; this module runs the
+//! same recursions (the scaled forward pass with a per-frame shift, the backward pass rescaled per frame)
+//! on a batch of four sequences of similar length, each in its own lane of a `[f64; 4]` block. Every
+//! operation is then lane-wise — emissions, the shift, `exp`, the transitions, the normalisation, the
+//! statistics — with no shuffles or horizontal sums, and the four recursions' latencies overlap. A
+//! per-sequence kernel with states in the lanes measured half as fast: a left-to-right model's
+//! transitions shift values across lanes, and the per-frame sums and maxima are horizontal.
 //!
-//! A sequence that the scaled pass cannot hold (a reachable state's share falls below f64's range) is
-//! reported to the caller, which redoes it in the log domain, as before.
+//! Lanes differ only in where their sequence ends (a shorter one's lane idles, masked, until the batch
+//! ends), in the rare frame whose mass underflows (that lane alone is redone in the log domain), and in
+//! losing a path (a reachable state's share below f64's range): such a sequence is handed back to the
+//! caller for the log domain, as before. The hot functions are compiled twice, for SSE2 and for AVX2
+//! (chosen at run time); Rust never fuses a multiply and an add on its own, so both round alike.
 
 use super::inference::{log_domain_from, UNDERFLOW};
 use super::train::Moments;
 use super::{GaussianHmm, Sequence};
 
-/// Whether the hot loops can run with AVX2: the same code compiled for four f64 lanes a vector instead of
-/// SSE2's two (the block layout is made for it). Rust never fuses a multiply and an add on its own, so both
-/// versions round alike and give bit-identical results.
-#[cfg(target_arch = "x86_64")]
-#[inline]
-fn avx2() -> bool {
-    std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma")
-}
-
-/// States are padded to a multiple of this.
+/// Sequences per batch.
 const LANES: usize = 4;
 type Block = [f64; LANES];
 
-// Block arithmetic on values: every operand is loaded before the result is stored, so the compiler can
-// use one vector instruction per operation without proving that the blocks do not overlap.
+// Lane-wise arithmetic on values: operands are loaded before results are stored, so each operation is one
+// vector instruction without the compiler having to prove that blocks do not overlap.
 #[inline(always)]
 fn add(a: Block, b: Block) -> Block {
     std::array::from_fn(|i| a[i] + b[i])
@@ -50,76 +39,96 @@ fn splat(v: f64) -> Block {
     [v; LANES]
 }
 
+/// Lane-wise `if mask { a } else { b }`.
 #[inline(always)]
-fn blocks(v: &[f64]) -> &[Block] {
-    v.as_chunks().0
+fn select(mask: [bool; LANES], a: Block, b: Block) -> Block {
+    std::array::from_fn(|i| if mask[i] { a[i] } else { b[i] })
 }
 
 #[inline(always)]
-fn blocks_mut(v: &mut [f64]) -> &mut [Block] {
-    v.as_chunks_mut().0
+fn max(a: Block, b: Block) -> Block {
+    std::array::from_fn(|i| if b[i] > a[i] { b[i] } else { a[i] })
 }
 
-/// Four states' 2-D emission parameters: mean, precision factor `[u00, u10, u11]`, log-normaliser.
-#[derive(Clone, Copy, Default)]
-struct PlaneBlock {
-    mx: Block,
-    my: Block,
-    u00: Block,
-    u10: Block,
-    u11: Block,
-    norm: Block,
+/// Whether the CPU can run the AVX2 build of the hot loops.
+#[cfg(target_arch = "x86_64")]
+#[inline]
+fn avx2() -> bool {
+    std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma")
 }
 
-/// Four states' weighted 2-D moments: occupancy, `Σ γx`, `Σ γy`, `Σ γx²`, `Σ γxy`, `Σ γy²`.
-#[derive(Clone, Copy, Default)]
-struct MomentBlock {
-    occ: Block,
-    sx: Block,
-    sy: Block,
-    sxx: Block,
-    sxy: Block,
-    syy: Block,
-}
-
-/// A model compiled for the hot loops (it borrows the model for its densities in other dimensions).
+/// A model compiled for the hot loops (it borrows the model for densities in other dimensions).
 pub(crate) struct Kernel<'a> {
     hmm: &'a GaussianHmm,
-    /// Real and padded state counts.
     n: usize,
-    np: usize,
-    start: Vec<f64>,
-    /// The offsets `k` of the diagonals that hold a non-zero transition, and the diagonals themselves
-    /// (`np` each, zero where `i + k` falls outside the states).
-    offsets: Vec<isize>,
-    diags: Vec<f64>,
-    /// The largest `|k|`: shifted buffers carry this many zeros on either side.
-    slack: usize,
-    /// 2-D emissions (empty in other dimensions).
-    plane: Vec<PlaneBlock>,
+    /// The non-zero transitions `(i, j, a_ij)` (a left-to-right model has two per state).
+    arcs: Vec<(usize, usize, f64)>,
+    /// Per state, for 2-D observations: mean, precision factor `[u00, u10, u11]`, log-normaliser.
+    plane: Vec<[f64; 6]>,
     /// Every state can be entered from some state, so once all are reachable they stay so.
     entered: bool,
 }
 
-/// Buffers reused from one sequence to the next.
-#[derive(Default)]
-pub(crate) struct Workspace {
-    log_b: Vec<f64>,
-    emit: Vec<f64>,
-    alpha: Vec<f64>,
-    /// The shift `m_t` of each frame.
-    shift: Vec<f64>,
-    /// Per-frame rows: a slack-padded one, then plain ones.
-    wide: Vec<f64>,
-    rows: Vec<f64>,
+/// Four sequences side by side: their frames transposed into lanes (zeros past a sequence's end).
+struct Batch<'s> {
+    seqs: [Option<&'s Sequence>; LANES],
+    lens: [usize; LANES],
+    t_max: usize,
+    /// For 2-D: `(x, y)` per frame, one lane per sequence.
+    xy: Vec<(Block, Block)>,
 }
 
-/// Expected sufficient statistics, summed over sequences in the kernel's layout.
+impl<'s> Batch<'s> {
+    fn new(seqs: [Option<&'s Sequence>; LANES], two_d: bool, xy: &mut Vec<(Block, Block)>) -> Self {
+        let lens = seqs.map(|s| s.map_or(0, |s| s.len()));
+        let t_max = lens.into_iter().max().unwrap_or(0);
+        let mut buf = std::mem::take(xy);
+        buf.clear();
+        if two_d {
+            buf.resize(t_max, ([0.0; LANES], [0.0; LANES]));
+            for (l, s) in seqs.iter().enumerate() {
+                if let Some(s) = s {
+                    for (t, f) in s.frames().enumerate() {
+                        buf[t].0[l] = f[0];
+                        buf[t].1[l] = f[1];
+                    }
+                }
+            }
+        }
+        Batch {
+            seqs,
+            lens,
+            t_max,
+            xy: buf,
+        }
+    }
+
+    /// Which lanes hold a frame at `t`.
+    #[inline(always)]
+    fn active(&self, t: usize) -> [bool; LANES] {
+        self.lens.map(|len| t < len)
+    }
+}
+
+/// Buffers reused from one batch to the next.
+#[derive(Default)]
+pub(crate) struct Workspace {
+    log_b: Vec<Block>,
+    emit: Vec<Block>,
+    alpha: Vec<Block>,
+    /// The shift `m_t` of each frame.
+    shift: Vec<Block>,
+    rows: Vec<Block>,
+    xy: Vec<(Block, Block)>,
+}
+
+/// Expected sufficient statistics, summed lane by lane (lanes are added up at the end).
 pub(crate) struct Accumulator {
-    pub start: Vec<f64>,
-    /// `Σ ξ` per diagonal, `offsets.len() x np`.
-    xi: Vec<f64>,
-    plane: Vec<MomentBlock>,
+    start: Vec<Block>,
+    /// `Σ ξ` per arc.
+    xi: Vec<Block>,
+    /// For 2-D, per state: occupancy, `Σ γx`, `Σ γy`, `Σ γx²`, `Σ γxy`, `Σ γy²`.
+    plane: Vec<[Block; 6]>,
     /// Other dimensions: one set of moments per state.
     moments: Vec<Moments>,
     /// Weighted log-likelihood, frames and sequence weight.
@@ -128,41 +137,43 @@ pub(crate) struct Accumulator {
     pub weight: f64,
 }
 
-/// A sum of per-frame log-scales `m_t + ln c_t`, taking a logarithm only every few hundred frames.
+/// A sum of per-frame log-scales `m_t + ln c_t` per lane, taking a logarithm only every few hundred frames.
 #[derive(Clone, Copy)]
 struct LogScale {
-    shifts: f64,
-    logs: f64,
-    product: f64,
+    shifts: Block,
+    logs: Block,
+    product: Block,
 }
 
 impl LogScale {
     fn new() -> Self {
         LogScale {
-            shifts: 0.0,
-            logs: 0.0,
-            product: 1.0,
+            shifts: splat(0.0),
+            logs: splat(0.0),
+            product: splat(1.0),
         }
     }
 
-    /// Adds `m + ln c` for a frame, with `c` in `[1e-200, n]`.
+    /// Adds `m + ln c` (each `c` in `[1e-200, n]`) in the lanes that are active.
     #[inline(always)]
-    fn add(&mut self, m: f64, c: f64) {
-        self.shifts += m;
-        self.product *= c;
-        // Kept within 1e±100, so the next factor cannot take it out of range.
-        if !(1e-100..=1e100).contains(&self.product) {
-            self.logs += self.product.ln();
-            self.product = 1.0;
+    fn add(&mut self, m: Block, c: Block, active: [bool; LANES]) {
+        self.shifts = add(self.shifts, select(active, m, splat(0.0)));
+        self.product = mul(self.product, select(active, c, splat(1.0)));
+        for l in 0..LANES {
+            // Kept within 1e±100, so the next factor cannot take it out of range.
+            if !(1e-100..=1e100).contains(&self.product[l]) {
+                self.logs[l] += self.product[l].ln();
+                self.product[l] = 1.0;
+            }
         }
     }
 
-    fn value(&self) -> f64 {
-        self.shifts + self.logs + self.product.ln()
+    fn value(&self, l: usize) -> f64 {
+        self.shifts[l] + self.logs[l] + self.product[l].ln()
     }
 }
 
-/// Which states can be occupied at the current frame (structurally), padded states never.
+/// Which states can be occupied at the current frame (structurally, the same in every lane).
 struct Reach {
     now: Vec<bool>,
     next: Vec<bool>,
@@ -171,10 +182,10 @@ struct Reach {
 
 impl Reach {
     fn new(k: &Kernel) -> Self {
-        let now: Vec<bool> = k.start.iter().map(|&p| p > 0.0).collect();
-        let all = k.entered && now[..k.n].iter().all(|&r| r);
+        let now: Vec<bool> = k.hmm.start().iter().map(|&p| p > 0.0).collect();
+        let all = k.entered && now.iter().all(|&r| r);
         Reach {
-            next: vec![false; k.np],
+            next: vec![false; k.n],
             now,
             all,
         }
@@ -190,78 +201,36 @@ impl Reach {
     #[inline(never)]
     fn advance_partial(&mut self, k: &Kernel) {
         self.next.iter_mut().for_each(|r| *r = false);
-        for (&o, d) in k.offsets.iter().zip(k.diags.chunks_exact(k.np)) {
-            for (i, &a) in d.iter().enumerate() {
-                if self.now[i] && a > 0.0 {
-                    self.next[(i as isize + o) as usize] = true;
-                }
-            }
+        for &(i, j, _) in &k.arcs {
+            self.next[j] |= self.now[i];
         }
         std::mem::swap(&mut self.now, &mut self.next);
-        self.all = k.entered && self.now[..k.n].iter().all(|&r| r);
+        self.all = k.entered && self.now.iter().all(|&r| r);
     }
 
     /// Sets the log-densities of states that cannot be occupied to `−∞`, so that they neither set the
     /// frame's shift nor feed the backward pass.
     #[inline(always)]
-    fn mask(&self, log_b: &mut [f64]) {
+    fn mask(&self, log_b: &mut [Block]) {
         if !self.all {
             for (l, &r) in log_b.iter_mut().zip(&self.now) {
                 if !r {
-                    *l = f64::NEG_INFINITY;
+                    *l = splat(f64::NEG_INFINITY);
                 }
             }
         }
     }
 
-    /// A reachable state whose forward variable is exactly 0: its paths were lost to underflow.
+    /// Per lane: a reachable state whose forward variable is exactly 0 (its paths were lost to underflow).
     #[inline(always)]
-    fn lost(&self, alpha: &[f64], n: usize) -> bool {
-        if self.all {
-            alpha[..n].contains(&0.0)
-        } else {
-            alpha.iter().zip(&self.now).any(|(a, r)| *r && *a == 0.0)
+    fn lost(&self, alpha: &[Block]) -> [bool; LANES] {
+        let mut zero = [false; LANES];
+        for (a, &r) in alpha.iter().zip(&self.now) {
+            if r || self.all {
+                zero = std::array::from_fn(|l| zero[l] | (a[l] == 0.0));
+            }
         }
-    }
-}
-
-/// The largest value (`−∞` for none).
-#[inline(always)]
-fn max(v: &[f64]) -> f64 {
-    let mut m = [f64::NEG_INFINITY; LANES];
-    for &b in blocks(v) {
-        m = std::array::from_fn(|i| if b[i] > m[i] { b[i] } else { m[i] });
-    }
-    m.into_iter()
-        .fold(f64::NEG_INFINITY, |a, b| if b > a { b } else { a })
-}
-
-/// `Σ a_i b_i`.
-#[inline(always)]
-fn dot(a: &[f64], b: &[f64]) -> f64 {
-    let mut s = [0.0; LANES];
-    for (&a, &b) in blocks(a).iter().zip(blocks(b)) {
-        s = add(s, mul(a, b));
-    }
-    s.iter().sum()
-}
-
-/// `v *= c`.
-#[inline(always)]
-fn scale(v: &mut [f64], c: f64) {
-    for b in blocks_mut(v) {
-        *b = mul(*b, splat(c));
-    }
-}
-
-/// `out = exp(min(l − m, 0))`.
-#[inline(always)]
-fn shifted_exp(log_b: &[f64], m: f64, out: &mut [f64]) {
-    for (o, &l) in blocks_mut(out).iter_mut().zip(blocks(log_b)) {
-        *o = std::array::from_fn(|i| {
-            let d = l[i] - m;
-            exp_nonpositive(if d < 0.0 { d } else { 0.0 })
-        });
+        zero
     }
 }
 
@@ -312,214 +281,200 @@ fn exp_nonpositive(x: f64) -> f64 {
 impl<'a> Kernel<'a> {
     pub fn new(hmm: &'a GaussianHmm) -> Self {
         let n = hmm.n_states();
-        let np = n.div_ceil(LANES) * LANES;
-        let mut start = vec![0.0; np];
-        start[..n].copy_from_slice(hmm.start());
         let trans = hmm.trans();
-        let (mut offsets, mut diags) = (Vec::new(), Vec::new());
-        for k in 1 - n as isize..n as isize {
-            let at = |i: usize| {
-                let j = i as isize + k;
-                if (0..n as isize).contains(&j) {
-                    trans[i * n + j as usize]
-                } else {
-                    0.0
-                }
-            };
-            if (0..n).any(|i| at(i) > 0.0) {
-                offsets.push(k);
-                diags.extend((0..np).map(|i| if i < n { at(i) } else { 0.0 }));
-            }
-        }
-        let slack = offsets.iter().map(|k| k.unsigned_abs()).max().unwrap_or(0);
-        let mut plane = Vec::new();
-        if hmm.dim() == 2 {
-            plane = vec![PlaneBlock::default(); np / LANES];
-            for (j, g) in hmm.states().iter().enumerate() {
-                let (b, i) = (&mut plane[j / LANES], j % LANES);
-                let u = g.prec_chol();
-                b.mx[i] = g.mean()[0];
-                b.my[i] = g.mean()[1];
-                b.u00[i] = u[0];
-                b.u10[i] = u[2];
-                b.u11[i] = u[3];
-                b.norm[i] = g.log_norm();
-            }
-        }
+        let arcs = (0..n)
+            .flat_map(|i| (0..n).map(move |j| (i, j)))
+            .filter(|&(i, j)| trans[i * n + j] > 0.0)
+            .map(|(i, j)| (i, j, trans[i * n + j]))
+            .collect();
+        let plane = if hmm.dim() == 2 {
+            hmm.states()
+                .iter()
+                .map(|g| {
+                    let u = g.prec_chol();
+                    [g.mean()[0], g.mean()[1], u[0], u[2], u[3], g.log_norm()]
+                })
+                .collect()
+        } else {
+            Vec::new()
+        };
         let entered = (0..n).all(|j| (0..n).any(|i| trans[i * n + j] > 0.0));
         Kernel {
             hmm,
             n,
-            np,
-            start,
-            offsets,
-            diags,
-            slack,
+            arcs,
             plane,
             entered,
         }
     }
 
-    /// Length of a slack-padded row.
-    fn wide_len(&self) -> usize {
-        self.np + 2 * self.slack
-    }
-
-    /// The log-density of every state at `o` (`−∞` for padding), as `GaussianHmm::log_emissions`.
+    /// The log-density of every state at frame `t` of each lane (0 past a lane's end).
     #[inline(always)]
-    fn emissions(&self, o: &[f64], out: &mut [f64]) {
+    fn emissions(&self, batch: &Batch, t: usize, out: &mut [Block]) {
         if self.plane.is_empty() {
-            for (l, g) in out.iter_mut().zip(self.hmm.states()) {
-                *l = g.log_density(o);
-            }
-        } else {
-            let (x, y) = (o[0], o[1]);
-            for (&p, l) in self.plane.iter().zip(blocks_mut(out)) {
-                *l = std::array::from_fn(|i| {
-                    let (a, b) = (x - p.mx[i], y - p.my[i]);
-                    let (v0, v1) = (p.u00[i] * a, p.u10[i] * a + p.u11[i] * b);
-                    let v = p.norm[i] - 0.5 * (v0 * v0 + v1 * v1);
-                    // The floor of `Gaussian::log_density`.
-                    if v < -1e300 {
-                        -1e300
-                    } else {
-                        v
-                    }
+            for (g, l) in self.hmm.states().iter().zip(out.iter_mut()) {
+                *l = std::array::from_fn(|lane| match batch.seqs[lane] {
+                    Some(s) if t < s.len() => g.log_density(s.frame(t)),
+                    _ => 0.0,
                 });
             }
+            return;
         }
-        out[self.n..self.np].fill(f64::NEG_INFINITY);
-    }
-
-    /// `pred_j = Σ_i alpha_i a_ij`, diagonal by diagonal, into the slack-padded `wide` (its middle `np`
-    /// values are the prediction).
-    #[inline(always)]
-    fn predict(&self, alpha: &[f64], wide: &mut [f64]) {
-        wide.fill(0.0);
-        for (&o, d) in self.offsets.iter().zip(self.diags.chunks_exact(self.np)) {
-            let at = (self.slack as isize + o) as usize;
-            let dst = &mut wide[at..at + self.np];
-            for ((p, &a), &t) in blocks_mut(dst).iter_mut().zip(blocks(alpha)).zip(blocks(d)) {
-                *p = add(*p, mul(a, t));
-            }
-        }
-    }
-
-    /// `out_i = Σ_j a_ij w_j` for the slack-padded `wide` holding `w` (the backward step).
-    #[inline(always)]
-    fn pull_back(&self, wide: &[f64], out: &mut [f64]) {
-        out.fill(0.0);
-        for (&o, d) in self.offsets.iter().zip(self.diags.chunks_exact(self.np)) {
-            let at = (self.slack as isize + o) as usize;
-            let src = &wide[at..at + self.np];
-            for ((r, &t), &w) in blocks_mut(out).iter_mut().zip(blocks(d)).zip(blocks(src)) {
-                *r = add(*r, mul(t, w));
-            }
+        let (x, y) = batch.xy[t];
+        for (p, l) in self.plane.iter().zip(out.iter_mut()) {
+            *l = std::array::from_fn(|i| {
+                let (a, b) = (x[i] - p[0], y[i] - p[1]);
+                let (v0, v1) = (p[2] * a, p[3] * a + p[4] * b);
+                let v = p[5] - 0.5 * (v0 * v0 + v1 * v1);
+                // The floor of `Gaussian::log_density`.
+                if v < -1e300 {
+                    -1e300
+                } else {
+                    v
+                }
+            });
         }
     }
 
-    /// One forward step from `pred` and the frame's emissions shifted by their maximum: writes the
-    /// normalised `alpha` and returns `(m, c)` with `log P(o_t | o_<t) = m + ln c`. A frame whose mass
-    /// underflows is redone in the log domain, re-shifting `emit` to the new `m`.
+    /// `pred_j = Σ_i alpha_i a_ij`.
     #[inline(always)]
-    fn step(&self, pred: &[f64], log_b: &[f64], emit: &mut [f64], alpha: &mut [f64]) -> (f64, f64) {
-        let mut m = max(log_b);
-        let mut c = [0.0; LANES];
-        for ((a, &p), &e) in blocks_mut(alpha)
-            .iter_mut()
-            .zip(blocks(pred))
-            .zip(blocks(emit))
-        {
-            *a = mul(p, e);
+    fn predict(&self, alpha: &[Block], pred: &mut [Block]) {
+        pred.fill(splat(0.0));
+        for &(i, j, a) in &self.arcs {
+            pred[j] = add(pred[j], mul(alpha[i], splat(a)));
+        }
+    }
+
+    /// `out_i = Σ_j a_ij w_j` (the backward step).
+    #[inline(always)]
+    fn pull_back(&self, w: &[Block], out: &mut [Block]) {
+        out.fill(splat(0.0));
+        for &(i, j, a) in &self.arcs {
+            out[i] = add(out[i], mul(splat(a), w[j]));
+        }
+    }
+
+    /// One forward frame: from `pred` and the log-densities, the emissions shifted by their per-lane
+    /// maximum `m` into `emit` and the normalised `alpha`; returns `(m, c)` with
+    /// `log P(o_t | o_<t) = m + ln c` per lane. A lane whose mass underflows is redone in the log domain.
+    #[inline(always)]
+    fn step(
+        &self,
+        pred: &[Block],
+        log_b: &[Block],
+        emit: &mut [Block],
+        alpha: &mut [Block],
+    ) -> (Block, Block) {
+        let mut m = splat(f64::NEG_INFINITY);
+        for &l in log_b {
+            m = max(m, l);
+        }
+        let mut c = splat(0.0);
+        for (((a, &p), e), &l) in alpha.iter_mut().zip(pred).zip(emit.iter_mut()).zip(log_b) {
+            *e = std::array::from_fn(|i| {
+                let d = l[i] - m[i];
+                exp_nonpositive(if d < 0.0 { d } else { 0.0 })
+            });
+            *a = mul(p, *e);
             c = add(c, *a);
         }
-        let mut c: f64 = c.iter().sum();
-        if c < UNDERFLOW {
-            let mut lm = f64::NEG_INFINITY;
-            for (a, (p, &l)) in alpha.iter_mut().zip(pred.iter().zip(log_b)) {
-                *a = if *p > 0.0 {
-                    p.ln() + l
-                } else {
-                    f64::NEG_INFINITY
-                };
-                lm = lm.max(*a);
-            }
-            c = 0.0;
-            for a in alpha.iter_mut() {
-                *a = (*a - lm).exp();
-                c += *a;
-            }
-            m = lm;
-            for (e, &l) in emit.iter_mut().zip(log_b) {
-                let d = l - m;
-                *e = if d < 0.0 { d.exp() } else { 1.0 };
+        for lane in 0..LANES {
+            if c[lane] < UNDERFLOW {
+                (m[lane], c[lane]) = redo_in_log_domain(lane, pred, log_b, emit, alpha);
             }
         }
-        scale(alpha, 1.0 / c);
+        let inv: Block = std::array::from_fn(|i| 1.0 / c[i]);
+        for a in alpha.iter_mut() {
+            *a = mul(*a, inv);
+        }
         (m, c)
     }
 
-    /// `log P(x | λ)`: the scaled pass, continued in the log domain (exactly) from the last frame that
-    /// held every path if a reachable state's share underflows. An empty sequence has likelihood 1.
-    pub fn log_likelihood(&self, x: &Sequence) -> f64 {
+    /// Per-sequence `log P(x | λ)` (exact: a sequence that loses a path goes on in the log domain from
+    /// the last frame that held every path). An empty sequence has likelihood 1.
+    pub fn log_likelihoods(&self, xs: &[&Sequence]) -> Vec<f64> {
         #[cfg(target_arch = "x86_64")]
         if avx2() {
             // SAFETY: the CPU has the features (checked just now).
-            return unsafe { self.log_likelihood_avx2(x) };
+            return unsafe { self.log_likelihoods_avx2(xs) };
         }
-        self.log_likelihood_any(x)
+        self.log_likelihoods_any(xs)
     }
 
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2,fma")]
-    fn log_likelihood_avx2(&self, x: &Sequence) -> f64 {
-        self.log_likelihood_any(x)
+    fn log_likelihoods_avx2(&self, xs: &[&Sequence]) -> Vec<f64> {
+        self.log_likelihoods_any(xs)
     }
 
     #[inline(always)]
-    fn log_likelihood_any(&self, x: &Sequence) -> f64 {
-        let (n, np, slack) = (self.n, self.np, self.slack);
-        let mut buf = vec![0.0; 4 * np + self.wide_len()];
-        let (alpha, rest) = buf.split_at_mut(np);
-        let (prev, rest) = rest.split_at_mut(np);
-        let (log_b, rest) = rest.split_at_mut(np);
-        let (emit, wide) = rest.split_at_mut(np);
+    fn log_likelihoods_any(&self, xs: &[&Sequence]) -> Vec<f64> {
+        let mut out = vec![0.0; xs.len()];
+        let mut ws = Workspace::default();
+        for group in by_length(xs.len(), |k| xs[k].len()).chunks(LANES) {
+            let seqs = std::array::from_fn(|l| group.get(l).map(|&k| xs[k]));
+            let batch = Batch::new(seqs, !self.plane.is_empty(), &mut ws.xy);
+            let lls = self.score_batch(&batch, &mut ws);
+            for (&k, ll) in group.iter().zip(lls) {
+                out[k] = ll;
+            }
+            ws.xy = batch.xy;
+        }
+        out
+    }
+
+    #[inline(always)]
+    fn score_batch(&self, batch: &Batch, ws: &mut Workspace) -> [f64; LANES] {
+        let n = self.n;
+        ws.rows.clear();
+        ws.rows.resize(5 * n, splat(0.0));
+        let (alpha, rest) = ws.rows.split_at_mut(n);
+        let (prev, rest) = rest.split_at_mut(n);
+        let (pred, rest) = rest.split_at_mut(n);
+        let (log_b, emit) = rest.split_at_mut(n);
+        for (p, &s) in pred.iter_mut().zip(self.hmm.start()) {
+            *p = splat(s);
+        }
         let mut reach = Reach::new(self);
-        wide[slack..slack + np].copy_from_slice(&self.start);
         let mut ll = LogScale::new();
-        for (t, o) in x.frames().enumerate() {
+        // Where a lane lost a path: the frame and ln α of the frame before.
+        let mut lost: [Option<(usize, Option<Vec<f64>>)>; LANES] = Default::default();
+        for t in 0..batch.t_max {
             if t > 0 {
-                self.predict(alpha, wide);
+                self.predict(alpha, pred);
                 reach.advance(self);
             }
-            self.emissions(o, log_b);
+            self.emissions(batch, t, log_b);
             reach.mask(log_b);
-            shifted_exp(log_b, max(log_b), emit);
             prev.copy_from_slice(alpha);
             let ll_prev = ll;
-            let (m, c) = self.step(&wide[slack..slack + np], log_b, emit, alpha);
-            ll.add(m, c);
-            if reach.lost(alpha, n) {
-                // Go on in the log domain from the last frame that held every path: ln α_{t−1} = ln α̂ + ll.
-                let base = ll_prev.value();
-                let from = (t > 0).then(|| prev[..n].iter().map(|a| a.ln() + base).collect());
-                return log_domain_from(self.hmm, x, t, from);
+            let (m, c) = self.step(pred, log_b, emit, alpha);
+            let active = batch.active(t);
+            ll.add(m, c, active);
+            let zero = reach.lost(alpha);
+            for l in 0..LANES {
+                if active[l] && zero[l] && lost[l].is_none() {
+                    // ln α_{t−1} = ln α̂ + the log-likelihood so far.
+                    let base = ll_prev.value(l);
+                    let from = (t > 0).then(|| prev.iter().map(|a| a[l].ln() + base).collect());
+                    lost[l] = Some((t, from));
+                }
             }
         }
-        if x.is_empty() {
-            0.0
-        } else {
-            ll.value()
-        }
+        std::array::from_fn(|l| match (&batch.seqs[l], lost[l].take()) {
+            (Some(x), Some((t, from))) => log_domain_from(self.hmm, x, t, from),
+            (Some(x), None) if !x.is_empty() => ll.value(l),
+            _ => 0.0,
+        })
     }
 
     /// A fresh accumulator for this model's statistics.
     pub fn accumulator(&self) -> Accumulator {
         let d = self.hmm.dim();
         Accumulator {
-            start: vec![0.0; self.np],
-            xi: vec![0.0; self.offsets.len() * self.np],
-            plane: vec![MomentBlock::default(); if d == 2 { self.np / LANES } else { 0 }],
+            start: vec![splat(0.0); self.n],
+            xi: vec![splat(0.0); self.arcs.len()],
+            plane: vec![[splat(0.0); 6]; if d == 2 { self.n } else { 0 }],
             moments: if d == 2 {
                 Vec::new()
             } else {
@@ -531,197 +486,232 @@ impl<'a> Kernel<'a> {
         }
     }
 
-    /// The scaled forward pass over all of `x` into `ws`; `None` when a reachable state's share underflowed
-    /// (the caller then needs the log domain).
-    #[inline(always)]
-    fn forward(&self, x: &Sequence, ws: &mut Workspace) -> Option<f64> {
-        let (np, slack) = (self.np, self.slack);
-        let t_len = x.len();
-        for v in [&mut ws.log_b, &mut ws.emit, &mut ws.alpha] {
-            v.clear();
-            v.resize(t_len * np, 0.0);
-        }
-        ws.shift.clear();
-        ws.shift.resize(t_len, 0.0);
-        ws.wide.clear();
-        ws.wide.resize(self.wide_len(), 0.0);
-        ws.rows.clear();
-        ws.rows.resize(4 * np, 0.0);
-        ws.wide[slack..slack + np].copy_from_slice(&self.start);
-        let mut reach = Reach::new(self);
-        let mut ll = LogScale::new();
-        for (t, o) in x.frames().enumerate() {
-            let (done, now) = ws.alpha.split_at_mut(t * np);
-            if t > 0 {
-                self.predict(&done[(t - 1) * np..], &mut ws.wide);
-                reach.advance(self);
-            }
-            let log_b = &mut ws.log_b[t * np..(t + 1) * np];
-            let emit = &mut ws.emit[t * np..(t + 1) * np];
-            let alpha = &mut now[..np];
-            self.emissions(o, log_b);
-            reach.mask(log_b);
-            shifted_exp(log_b, max(log_b), emit);
-            let (m, c) = self.step(&ws.wide[slack..slack + np], log_b, emit, alpha);
-            ws.shift[t] = m;
-            ll.add(m, c);
-            if reach.lost(alpha, self.n) {
-                return None;
-            }
-        }
-        Some(ll.value())
-    }
-
-    /// Adds the weighted expected statistics of `x` (weight `wt > 0`, non-empty) to `acc`: the forward
-    /// pass, then the backward pass with `γ` and `Σ ξ` gathered in the same sweep. Returns false, adding
-    /// nothing, when the scaled pass cannot hold the sequence.
+    /// Adds the weighted expected statistics of every sequence with a positive weight to `acc`: the
+    /// forward pass, then the backward pass with `γ` and `Σ ξ` gathered in the same sweep. Returns the
+    /// sequences that the scaled pass cannot hold (nothing of them is added): the caller does those in the
+    /// log domain.
     pub fn accumulate(
         &self,
-        x: &Sequence,
-        wt: f64,
+        seqs: &[Sequence],
+        weights: &[f64],
         ws: &mut Workspace,
         acc: &mut Accumulator,
-    ) -> bool {
+    ) -> Vec<usize> {
         #[cfg(target_arch = "x86_64")]
         if avx2() {
             // SAFETY: the CPU has the features (checked just now).
-            return unsafe { self.accumulate_avx2(x, wt, ws, acc) };
+            return unsafe { self.accumulate_avx2(seqs, weights, ws, acc) };
         }
-        self.accumulate_any(x, wt, ws, acc)
+        self.accumulate_any(seqs, weights, ws, acc)
     }
 
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2,fma")]
     fn accumulate_avx2(
         &self,
-        x: &Sequence,
-        wt: f64,
+        seqs: &[Sequence],
+        weights: &[f64],
         ws: &mut Workspace,
         acc: &mut Accumulator,
-    ) -> bool {
-        self.accumulate_any(x, wt, ws, acc)
+    ) -> Vec<usize> {
+        self.accumulate_any(seqs, weights, ws, acc)
     }
 
     #[inline(always)]
     fn accumulate_any(
         &self,
-        x: &Sequence,
-        wt: f64,
+        seqs: &[Sequence],
+        weights: &[f64],
         ws: &mut Workspace,
         acc: &mut Accumulator,
-    ) -> bool {
-        let Some(ll) = self.forward(x, ws) else {
-            return false;
-        };
-        let (np, slack) = (self.np, self.slack);
-        let t_len = x.len();
-        acc.ll += wt * ll;
-        acc.frames += wt * t_len as f64;
-        acc.weight += wt;
-        // `wide` holds w = e_{t+1} β̂_{t+1} between zeros; the rows β̂_t, β̂_{t+1}, α̂_t ξ-weights, γ_t.
-        ws.wide.fill(0.0);
-        let (mut beta, rest) = ws.rows.split_at_mut(np);
-        let (mut next, rest) = rest.split_at_mut(np);
-        let (weighted, g) = rest.split_at_mut(np);
-        beta.fill(1.0);
-        for t in (0..t_len).rev() {
-            let a = &ws.alpha[t * np..(t + 1) * np];
-            // s_t, the factor β̂_t was divided by (none at the last frame).
-            let mut s_t = 0.0;
-            if t + 1 < t_len {
-                std::mem::swap(&mut beta, &mut next);
-                let e = &ws.emit[(t + 1) * np..(t + 2) * np];
-                for ((w, &e), &b) in blocks_mut(&mut ws.wide[slack..slack + np])
-                    .iter_mut()
-                    .zip(blocks(e))
-                    .zip(blocks(next))
-                {
-                    *w = mul(e, b);
-                }
-                self.pull_back(&ws.wide, beta);
-                let top = max(beta);
-                s_t = if top < UNDERFLOW {
-                    self.backward_log_domain(&ws.log_b[(t + 1) * np..(t + 2) * np], next, beta)
-                        .map_or(0.0, |lm| (lm - ws.shift[t + 1]).exp())
-                } else {
-                    scale(beta, 1.0 / top);
-                    top
-                };
-            }
-            let dot = dot(a, beta);
-            let usable = dot > 0.0 && dot.is_finite();
-            let total = s_t * dot;
-            if usable && total > 0.0 && total.is_finite() {
-                // ξ_t(i, i+k) = α̂_t(i) a_{i,i+k} w(i+k) / (s_t Σ α̂_t β̂_t).
-                let k = wt / total;
-                for (s, &a) in blocks_mut(weighted).iter_mut().zip(blocks(a)) {
-                    *s = mul(a, splat(k));
-                }
-                for ((&o, d), xi) in self
-                    .offsets
-                    .iter()
-                    .zip(self.diags.chunks_exact(np))
-                    .zip(acc.xi.chunks_exact_mut(np))
-                {
-                    let at = (slack as isize + o) as usize;
-                    let src = &ws.wide[at..at + np];
-                    for (((x, &s), &d), &w) in blocks_mut(xi)
-                        .iter_mut()
-                        .zip(blocks(weighted))
-                        .zip(blocks(d))
-                        .zip(blocks(src))
-                    {
-                        *x = add(*x, mul(mul(s, d), w));
+    ) -> Vec<usize> {
+        let used: Vec<usize> = (0..seqs.len())
+            .filter(|&k| weights[k] > 0.0 && !seqs[k].is_empty())
+            .collect();
+        let order = by_length(used.len(), |k| seqs[used[k]].len());
+        let mut lost_seqs = Vec::new();
+        for group in order.chunks(LANES) {
+            let idx: [Option<usize>; LANES] =
+                std::array::from_fn(|l| group.get(l).map(|&k| used[k]));
+            let batch = Batch::new(
+                idx.map(|k| k.map(|k| &seqs[k])),
+                !self.plane.is_empty(),
+                &mut ws.xy,
+            );
+            let (lost, ll) = self.forward_batch(&batch, ws);
+            let mut wts = [0.0; LANES];
+            for l in 0..LANES {
+                if let Some(k) = idx[l] {
+                    if lost[l] {
+                        lost_seqs.push(k);
+                    } else {
+                        wts[l] = weights[k];
+                        acc.ll += weights[k] * ll[l];
+                        acc.frames += weights[k] * seqs[k].len() as f64;
+                        acc.weight += weights[k];
                     }
                 }
             }
-            // γ_t = α̂ β̂ / Σ α̂ β̂, or α̂ where the product vanishes.
-            if usable {
-                let inv = wt / dot;
-                for ((g, &a), &b) in blocks_mut(g).iter_mut().zip(blocks(a)).zip(blocks(beta)) {
-                    *g = mul(mul(a, b), splat(inv));
-                }
-            } else {
-                for (g, &a) in g.iter_mut().zip(a) {
-                    *g = a * wt;
-                }
+            if wts.iter().any(|&w| w > 0.0) {
+                self.backward_batch(&batch, wts, ws, acc);
             }
-            acc.add_gamma(x.frame(t), g, t == 0);
+            ws.xy = batch.xy;
         }
-        true
+        lost_seqs.sort_unstable();
+        lost_seqs
     }
 
-    /// `β̂_t` in the log domain from `β̂_{t+1}` (`next`) when the scaled step underflows; returns the
-    /// shift `lm` it was rescaled by (`None` when nothing is reachable).
-    fn backward_log_domain(
+    /// The scaled forward pass of a batch into `ws`: per lane, whether it lost a path, and its
+    /// log-likelihood.
+    #[inline(always)]
+    fn forward_batch(&self, batch: &Batch, ws: &mut Workspace) -> ([bool; LANES], Block) {
+        let n = self.n;
+        let t_max = batch.t_max;
+        for v in [&mut ws.log_b, &mut ws.emit, &mut ws.alpha] {
+            v.clear();
+            v.resize(t_max * n, splat(0.0));
+        }
+        ws.shift.clear();
+        ws.shift.resize(t_max, splat(0.0));
+        ws.rows.clear();
+        ws.rows.resize(4 * n, splat(0.0));
+        let pred = &mut ws.rows[..n];
+        for (p, &s) in pred.iter_mut().zip(self.hmm.start()) {
+            *p = splat(s);
+        }
+        let mut reach = Reach::new(self);
+        let mut ll = LogScale::new();
+        let mut lost = [false; LANES];
+        for t in 0..t_max {
+            let (done, now) = ws.alpha.split_at_mut(t * n);
+            if t > 0 {
+                self.predict(&done[(t - 1) * n..], pred);
+                reach.advance(self);
+            }
+            let log_b = &mut ws.log_b[t * n..(t + 1) * n];
+            let alpha = &mut now[..n];
+            self.emissions(batch, t, log_b);
+            reach.mask(log_b);
+            let (m, c) = self.step(pred, log_b, &mut ws.emit[t * n..(t + 1) * n], alpha);
+            ws.shift[t] = m;
+            let active = batch.active(t);
+            ll.add(m, c, active);
+            let zero = reach.lost(alpha);
+            lost = std::array::from_fn(|l| lost[l] | (active[l] & zero[l]));
+        }
+        (lost, std::array::from_fn(|l| ll.value(l)))
+    }
+
+    /// The backward pass of a batch whose forward pass is in `ws`, adding `γ` and `Σ ξ` of the lanes with
+    /// a positive weight in `wts`.
+    #[inline(always)]
+    fn backward_batch(&self, batch: &Batch, wts: Block, ws: &mut Workspace, acc: &mut Accumulator) {
+        let n = self.n;
+        let (mut beta, rest) = ws.rows.split_at_mut(n);
+        let (mut next, rest) = rest.split_at_mut(n);
+        let (w, g) = rest.split_at_mut(n);
+        beta.fill(splat(1.0));
+        for t in (0..batch.t_max).rev() {
+            let a = &ws.alpha[t * n..(t + 1) * n];
+            // Lanes with a transition t → t+1, and lanes with a frame t.
+            let has_next = batch.lens.map(|len| t + 1 < len);
+            let has_now = batch.active(t);
+            // s_t, the factor β̂_t was divided by.
+            let mut s_t = splat(0.0);
+            if t + 1 < batch.t_max {
+                std::mem::swap(&mut beta, &mut next);
+                let e = &ws.emit[(t + 1) * n..(t + 2) * n];
+                for ((w, &e), &b) in w.iter_mut().zip(e).zip(next.iter()) {
+                    *w = mul(e, b);
+                }
+                self.pull_back(w, beta);
+                let mut top = splat(0.0);
+                for &b in beta.iter() {
+                    top = max(top, b);
+                }
+                let mut inv = splat(1.0);
+                for l in 0..LANES {
+                    if has_next[l] && top[l] < UNDERFLOW {
+                        let log_b = &ws.log_b[(t + 1) * n..(t + 2) * n];
+                        s_t[l] = self
+                            .backward_lane_log_domain(l, log_b, next, beta)
+                            .map_or(0.0, |lm| (lm - ws.shift[t + 1][l]).exp());
+                    } else if top[l] > 0.0 {
+                        s_t[l] = top[l];
+                        inv[l] = 1.0 / top[l];
+                    }
+                }
+                for b in beta.iter_mut() {
+                    // A lane whose sequence ends at or before t+1 starts its backward pass here: β = 1.
+                    *b = select(has_next, mul(*b, inv), splat(1.0));
+                }
+            }
+            let mut dot = splat(0.0);
+            for (&a, &b) in a.iter().zip(beta.iter()) {
+                dot = add(dot, mul(a, b));
+            }
+            let usable = dot.map(|d| d > 0.0 && d.is_finite());
+            let kx: Block = std::array::from_fn(|l| {
+                let total = s_t[l] * dot[l];
+                if has_next[l] && usable[l] && total > 0.0 && total.is_finite() {
+                    wts[l] / total
+                } else {
+                    0.0
+                }
+            });
+            if kx.iter().any(|&k| k != 0.0) {
+                // ξ_t(i, j) = α̂_t(i) a_ij e_{t+1}(j) β̂_{t+1}(j) / (s_t Σ α̂_t β̂_t).
+                for (xi, &(i, j, p)) in acc.xi.iter_mut().zip(&self.arcs) {
+                    *xi = add(*xi, mul(mul(a[i], kx), mul(splat(p), w[j])));
+                }
+            }
+            // γ_t = α̂ β̂ / Σ α̂ β̂, or α̂ where the product vanishes.
+            let kg: Block = std::array::from_fn(|l| match (has_now[l], usable[l]) {
+                (false, _) => 0.0,
+                (true, true) => wts[l] / dot[l],
+                (true, false) => wts[l],
+            });
+            for ((g, &a), &b) in g.iter_mut().zip(a).zip(beta.iter()) {
+                *g = mul(mul(a, select(usable, b, splat(1.0))), kg);
+            }
+            acc.add_gamma(batch, t, g);
+        }
+    }
+
+    /// `β̂_t` of one lane in the log domain from `β̂_{t+1}` (`next`) when the scaled step underflows;
+    /// returns the shift `lm` it was rescaled by (`None` when nothing is reachable).
+    fn backward_lane_log_domain(
         &self,
-        log_b_next: &[f64],
-        next: &[f64],
-        beta: &mut [f64],
+        lane: usize,
+        log_b_next: &[Block],
+        next: &[Block],
+        beta: &mut [Block],
     ) -> Option<f64> {
         let (n, trans) = (self.n, self.hmm.trans());
-        let lw: Vec<f64> = (0..n).map(|j| log_b_next[j] + next[j].ln()).collect();
+        let lw: Vec<f64> = (0..n)
+            .map(|j| log_b_next[j][lane] + next[j][lane].ln())
+            .collect();
         let mut lm = f64::NEG_INFINITY;
-        for (i, b) in beta.iter_mut().enumerate().take(n) {
+        for (i, b) in beta.iter_mut().enumerate() {
             let terms = trans[i * n..(i + 1) * n]
                 .iter()
                 .zip(&lw)
                 .map(|(a, l)| a.ln() + l);
             let m = terms.clone().fold(f64::NEG_INFINITY, f64::max);
-            *b = if m.is_finite() {
+            b[lane] = if m.is_finite() {
                 m + terms.map(|v| (v - m).exp()).sum::<f64>().ln()
             } else {
                 m
             };
-            lm = lm.max(*b);
+            lm = lm.max(b[lane]);
         }
         if !lm.is_finite() {
-            beta.fill(0.0);
+            beta.iter_mut().for_each(|b| b[lane] = 0.0);
             return None;
         }
         for b in beta.iter_mut() {
-            *b = if *b > f64::NEG_INFINITY {
-                (*b - lm).exp()
+            b[lane] = if b[lane] > f64::NEG_INFINITY {
+                (b[lane] - lm).exp()
             } else {
                 0.0
             };
@@ -730,75 +720,128 @@ impl<'a> Kernel<'a> {
     }
 }
 
+/// The log-domain redo of one lane's forward frame whose scaled mass underflowed; returns its `(m, c)`.
+#[cold]
+fn redo_in_log_domain(
+    lane: usize,
+    pred: &[Block],
+    log_b: &[Block],
+    emit: &mut [Block],
+    alpha: &mut [Block],
+) -> (f64, f64) {
+    let mut lm = f64::NEG_INFINITY;
+    for (a, (p, l)) in alpha.iter_mut().zip(pred.iter().zip(log_b)) {
+        a[lane] = if p[lane] > 0.0 {
+            p[lane].ln() + l[lane]
+        } else {
+            f64::NEG_INFINITY
+        };
+        lm = lm.max(a[lane]);
+    }
+    if lm == f64::NEG_INFINITY {
+        // Nothing can be occupied (an idle lane's leftovers): keep the lane finite.
+        alpha.iter_mut().for_each(|a| a[lane] = 0.0);
+        return (0.0, 1.0);
+    }
+    let mut c = 0.0;
+    for a in alpha.iter_mut() {
+        a[lane] = (a[lane] - lm).exp();
+        c += a[lane];
+    }
+    for (e, l) in emit.iter_mut().zip(log_b) {
+        let d = l[lane] - lm;
+        e[lane] = if d < 0.0 { d.exp() } else { 1.0 };
+    }
+    (lm, c)
+}
+
+/// The indices `0..count` ordered by length, so that a batch's sequences end close together.
+fn by_length(count: usize, len: impl Fn(usize) -> usize) -> Vec<usize> {
+    let mut order: Vec<usize> = (0..count).collect();
+    order.sort_by_key(|&k| len(k));
+    order
+}
+
 impl Accumulator {
-    /// Adds one frame's weighted posteriors `g` (already multiplied by the sequence weight; `np` long).
+    /// Adds one frame's weighted posteriors (`g[j]`, one lane per sequence of the batch).
     #[inline(always)]
-    pub fn add_gamma(&mut self, o: &[f64], g: &[f64], first: bool) {
-        if first {
-            for (s, g) in self.start.iter_mut().zip(g) {
-                *s += g;
+    fn add_gamma(&mut self, batch: &Batch, t: usize, g: &[Block]) {
+        if t == 0 {
+            for (s, &g) in self.start.iter_mut().zip(g) {
+                *s = add(*s, g);
             }
         }
         if self.moments.is_empty() {
-            let (x, y) = (splat(o[0]), splat(o[1]));
-            for (m, &g) in self.plane.iter_mut().zip(blocks(g)) {
+            let (x, y) = batch.xy[t];
+            for (m, &g) in self.plane.iter_mut().zip(g) {
                 let (gx, gy) = (mul(g, x), mul(g, y));
-                m.occ = add(m.occ, g);
-                m.sx = add(m.sx, gx);
-                m.sy = add(m.sy, gy);
-                m.sxx = add(m.sxx, mul(gx, x));
-                m.sxy = add(m.sxy, mul(gx, y));
-                m.syy = add(m.syy, mul(gy, y));
+                m[0] = add(m[0], g);
+                m[1] = add(m[1], gx);
+                m[2] = add(m[2], gy);
+                m[3] = add(m[3], mul(gx, x));
+                m[4] = add(m[4], mul(gx, y));
+                m[5] = add(m[5], mul(gy, y));
             }
         } else {
-            for (m, &g) in self.moments.iter_mut().zip(g) {
-                if g > 0.0 {
-                    m.add(o, g);
+            for (m, g) in self.moments.iter_mut().zip(g) {
+                for (lane, s) in batch.seqs.iter().enumerate() {
+                    if let Some(s) = s {
+                        if t < s.len() && g[lane] > 0.0 {
+                            m.add(s.frame(t), g[lane]);
+                        }
+                    }
                 }
             }
         }
     }
 
-    /// Adds dense transition posteriors `Σ_t ξ_t` (`n x n`, already weighted).
-    pub fn add_xi_dense(&mut self, k: &Kernel, xi: &[f64]) {
+    /// Adds one sequence's posteriors computed elsewhere: `gamma` (`T x n`) and `Σ_t ξ_t` (`n x n`), both
+    /// to be multiplied by `wt`.
+    pub fn add_posteriors(&mut self, k: &Kernel, x: &Sequence, gamma: &[f64], xi: &[f64], wt: f64) {
         let n = k.n;
-        for (&o, acc) in k.offsets.iter().zip(self.xi.chunks_exact_mut(k.np)) {
-            for (i, a) in acc.iter_mut().enumerate().take(n) {
-                let j = i as isize + o;
-                if (0..n as isize).contains(&j) {
-                    *a += xi[i * n + j as usize];
+        for (s, g) in self.start.iter_mut().zip(&gamma[..n]) {
+            s[0] += wt * g;
+        }
+        for (t, o) in x.frames().enumerate() {
+            for j in 0..n {
+                let g = wt * gamma[t * n + j];
+                if self.moments.is_empty() {
+                    let m = &mut self.plane[j];
+                    let (x, y) = (o[0], o[1]);
+                    for (c, v) in [1.0, x, y, x * x, x * y, y * y].into_iter().enumerate() {
+                        m[c][0] += g * v;
+                    }
+                } else if g > 0.0 {
+                    self.moments[j].add(o, g);
                 }
             }
         }
+        for (acc, &(i, j, _)) in self.xi.iter_mut().zip(&k.arcs) {
+            acc[0] += wt * xi[i * n + j];
+        }
     }
 
-    /// The start counts, dense transition counts and per-state moments of the real states.
+    /// The start counts, dense transition counts and per-state moments, the lanes added up.
     pub fn finish(self, k: &Kernel) -> (Vec<f64>, Vec<f64>, Vec<Moments>) {
         let n = k.n;
+        let sum = |b: &Block| b.iter().sum::<f64>();
         let mut trans = vec![0.0; n * n];
-        for (&o, acc) in k.offsets.iter().zip(self.xi.chunks_exact(k.np)) {
-            for (i, &a) in acc.iter().enumerate().take(n) {
-                let j = i as isize + o;
-                if (0..n as isize).contains(&j) {
-                    trans[i * n + j as usize] += a;
-                }
-            }
+        for (acc, &(i, j, _)) in self.xi.iter().zip(&k.arcs) {
+            trans[i * n + j] = sum(acc);
         }
         let moments = if self.moments.is_empty() {
-            (0..n)
-                .map(|j| {
-                    let (m, i) = (&self.plane[j / LANES], j % LANES);
-                    Moments {
-                        occ: m.occ[i],
-                        sum: vec![m.sx[i], m.sy[i]],
-                        sum_sq: vec![m.sxx[i], 0.0, m.sxy[i], m.syy[i]],
-                    }
+            self.plane
+                .iter()
+                .map(|m| Moments {
+                    occ: sum(&m[0]),
+                    sum: vec![sum(&m[1]), sum(&m[2])],
+                    sum_sq: vec![sum(&m[3]), 0.0, sum(&m[4]), sum(&m[5])],
                 })
                 .collect()
         } else {
             self.moments
         };
-        (self.start[..n].to_vec(), trans, moments)
+        (self.start.iter().map(sum).collect(), trans, moments)
     }
 }
 
@@ -807,7 +850,7 @@ mod tests {
     use rand::{Rng, SeedableRng};
     use rand_chacha::ChaCha8Rng;
 
-    use super::super::inference::log_likelihood_log_domain;
+    use super::super::inference::{forward, log_likelihood_log_domain};
     use super::super::train::accumulate_log_domain;
     use super::super::{HmmConfig, Topology};
     use super::*;
@@ -841,8 +884,9 @@ mod tests {
         let mut rng = ChaCha8Rng::seed_from_u64(11);
         let (mut held_count, mut total) = (0, 0);
         for d in [2, 3] {
-            let seqs = curves(&mut rng, d, 5);
-            let weights = [1.0, 2.0, 0.5, 1.0, 3.0];
+            // Six sequences of different lengths: a full batch, a ragged one, and one left out.
+            let seqs = curves(&mut rng, d, 6);
+            let weights = [1.0, 2.0, 0.5, 1.0, 3.0, 0.0];
             for n_states in [3, 5, 10] {
                 for topology in [
                     Topology::LeftToRight { max_jump: 1 },
@@ -858,37 +902,40 @@ mod tests {
                     };
                     let (hmm, _) = cfg.fit(&seqs, &weights, &mut rng).unwrap();
                     let k = Kernel::new(&hmm);
+                    let what = format!("{d}-D, {n_states} states, {topology:?}");
                     let mut ws = Workspace::default();
                     let (mut fast, mut portable, mut exact) =
                         (k.accumulator(), k.accumulator(), k.accumulator());
-                    let what = format!("{d}-D, {n_states} states, {topology:?}");
+                    // Where the scaled pass loses a path (as the plain one would), e_step goes to the
+                    // log domain; both builds must say so alike.
+                    let holds: Vec<usize> = (0..seqs.len())
+                        .filter(|&i| weights[i] > 0.0 && !forward(&hmm, &seqs[i]).exact)
+                        .collect();
+                    let lost = k.accumulate(&seqs, &weights, &mut ws, &mut fast);
+                    assert_eq!(lost, holds, "{what}");
+                    assert_eq!(
+                        k.accumulate_any(&seqs, &weights, &mut ws, &mut portable),
+                        lost
+                    );
+                    for &i in &lost {
+                        accumulate_log_domain(&k, &hmm, &seqs[i], weights[i], &mut fast);
+                        accumulate_log_domain(&k, &hmm, &seqs[i], weights[i], &mut portable);
+                    }
                     for (x, &w) in seqs.iter().zip(&weights) {
-                        // Where the scaled pass loses a path (as the plain one would), e_step goes
-                        // to the log domain; both kernels must say so alike.
-                        let holds = super::super::inference::forward(&hmm, x).exact;
-                        for (acc, fast_path) in [(&mut fast, true), (&mut portable, false)] {
-                            let held = if fast_path {
-                                k.accumulate(x, w, &mut ws, acc)
-                            } else {
-                                k.accumulate_any(x, w, &mut ws, acc)
-                            };
-                            assert_eq!(held, holds, "{what}");
-                            if !held {
-                                accumulate_log_domain(&k, &hmm, x, w, acc);
-                            }
-                        }
-                        held_count += holds as usize;
-                        total += 1;
-                        accumulate_log_domain(&k, &hmm, x, w, &mut exact);
-                        let want = log_likelihood_log_domain(&hmm, x);
-                        for got in [k.log_likelihood(x), k.log_likelihood_any(x)] {
-                            assert!(
-                                close(got, want),
-                                "{d}-D {n_states} {topology:?}: {got} vs {want}"
-                            );
+                        if w > 0.0 {
+                            accumulate_log_domain(&k, &hmm, x, w, &mut exact);
                         }
                     }
-                    let what = format!("{d}-D, {n_states} states, {topology:?}");
+                    let used = weights.iter().filter(|&&w| w > 0.0).count();
+                    held_count += used - lost.len();
+                    total += used;
+                    let refs: Vec<&Sequence> = seqs.iter().collect();
+                    let (got, got_any) = (k.log_likelihoods(&refs), k.log_likelihoods_any(&refs));
+                    for (x, (a, b)) in seqs.iter().zip(got.iter().zip(&got_any)) {
+                        let want = log_likelihood_log_domain(&hmm, x);
+                        assert!(close(*a, want), "{what}: {a} vs {want}");
+                        assert_eq!(a, b, "{what}: the two builds differ");
+                    }
                     assert!(
                         close(fast.ll, exact.ll),
                         "{what}: {} vs {}",

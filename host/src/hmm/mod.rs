@@ -164,6 +164,12 @@ impl GaussianHmm {
         inference::log_likelihood(self, x)
     }
 
+    /// `log P(x | λ)` of each sequence: the same values as [`Self::log_likelihood`], computed four
+    /// sequences at a time (much faster when there are many).
+    pub fn log_likelihoods(&self, xs: &[&Sequence]) -> Vec<f64> {
+        kernel::Kernel::new(self).log_likelihoods(xs)
+    }
+
     /// The log-density of every state at every frame, row-major `T x n`.
     pub fn log_emissions(&self, x: &Sequence) -> Vec<f64> {
         let n = self.n_states();

@@ -434,13 +434,8 @@ fn e_step(hmm: &GaussianHmm, seqs: &[Sequence], weights: &[f64]) -> Stats {
     let kernel = Kernel::new(hmm);
     let mut ws = Workspace::default();
     let mut acc = kernel.accumulator();
-    for (x, &wt) in seqs.iter().zip(weights) {
-        if wt == 0.0 || x.is_empty() {
-            continue;
-        }
-        if !kernel.accumulate(x, wt, &mut ws, &mut acc) {
-            accumulate_log_domain(&kernel, hmm, x, wt, &mut acc);
-        }
+    for k in kernel.accumulate(seqs, weights, &mut ws, &mut acc) {
+        accumulate_log_domain(&kernel, hmm, &seqs[k], weights[k], &mut acc);
     }
     let (ll, frames, weight) = (acc.ll, acc.frames, acc.weight);
     let (start, trans, emit) = acc.finish(&kernel);
@@ -462,20 +457,11 @@ pub(crate) fn accumulate_log_domain(
     wt: f64,
     acc: &mut Accumulator,
 ) {
-    let n = hmm.n_states();
-    let (g, xi, ll) = log_domain_posteriors(hmm, x);
+    let (gamma, xi, ll) = log_domain_posteriors(hmm, x);
     acc.ll += wt * ll;
     acc.frames += wt * x.len() as f64;
     acc.weight += wt;
-    let mut row = vec![0.0; acc.start.len()];
-    for (t, o) in x.frames().enumerate() {
-        for (r, g) in row.iter_mut().zip(&g[t * n..(t + 1) * n]) {
-            *r = wt * g;
-        }
-        acc.add_gamma(o, &row, t == 0);
-    }
-    let weighted: Vec<f64> = xi.iter().map(|v| wt * v).collect();
-    acc.add_xi_dense(kernel, &weighted);
+    acc.add_posteriors(kernel, x, &gamma, &xi, wt);
 }
 
 fn normalise_or_keep(row: &[f64], old: &[f64]) -> Vec<f64> {
