@@ -96,12 +96,11 @@ pub fn kulic_distance<R: Rng>(
     rng: &mut R,
 ) -> f64 {
     let len = a.expected_length();
-    let mut total = 0.0;
-    for _ in 0..samples.max(1) {
-        let (o, _) = a.sample(len, rng);
-        total += (a.log_likelihood(&o) - b.log_likelihood(&o)) / len as f64;
-    }
-    total / samples.max(1) as f64
+    let draws: Vec<Sequence> = (0..samples.max(1)).map(|_| a.sample(len, rng).0).collect();
+    let draws: Vec<&Sequence> = draws.iter().collect();
+    let (la, lb) = (a.log_likelihoods(&draws), b.log_likelihoods(&draws));
+    let total: f64 = la.iter().zip(&lb).map(|(x, y)| (x - y) / len as f64).sum();
+    total / draws.len() as f64
 }
 
 /// The symmetric distance `D_s = (D(λ1,λ2) + D(λ2,λ1)) / 2`.

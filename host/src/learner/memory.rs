@@ -52,8 +52,8 @@ impl Model {
     /// Recomputes ll_min from the model's own demos.
     pub fn refresh_ll_min(&mut self) {
         let mut lo = (f64::INFINITY, f64::INFINITY);
-        for d in &self.demos {
-            let ll = self.hmm.log_likelihood(d);
+        let demos: Vec<&Sequence> = self.demos.iter().collect();
+        for (d, ll) in self.demos.iter().zip(self.hmm.log_likelihoods(&demos)) {
             lo.0 = lo.0.min(ll);
             lo.1 = lo.1.min(ll / d.len().max(1) as f64);
         }
