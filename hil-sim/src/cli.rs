@@ -76,6 +76,10 @@ pub struct Args {
     /// Run the plant and make PATH a Unix socket streaming the camera: one `t_ms x y` line per frame.
     #[arg(long, value_name = "PATH")]
     pub camera: Option<PathBuf>,
+    /// Run the device's clock (and with it the player, the plant and the camera's time stamps) this many
+    /// times faster than real time, at most 8; the host's motor commands take the same `--speed`.
+    #[arg(long, value_name = "K", value_parser = parse_speed, default_value_t = 1.0)]
+    pub speed: f64,
     /// Write an SVG of the frame, strings and hand settled at `--pose` to FILE, then exit.
     #[arg(long, value_name = "FILE")]
     pub plant_svg: Option<PathBuf>,
@@ -97,6 +101,13 @@ fn parse_id(s: &str) -> Result<u32, String> {
     parsed.ok().filter(|&id| id <= 0x1FFF_FFFF).ok_or_else(|| {
         format!("{s:?} is not a CAN identifier (decimal or 0x-hex, up to 0x1FFFFFFF)")
     })
+}
+
+fn parse_speed(s: &str) -> Result<f64, String> {
+    s.parse::<f64>()
+        .ok()
+        .filter(|k| (1.0..=8.0).contains(k))
+        .ok_or_else(|| format!("{s:?} is not a speed from 1 to 8"))
 }
 
 fn parse_probability(s: &str) -> Result<f64, String> {
@@ -127,6 +138,7 @@ impl Args {
                     .clone()
                     .map_or(FlashBacking::Memory, FlashBacking::File),
                 power_cut_after: self.power_cut_after,
+                clock: crate::clock::SimClock::scaled(self.speed),
                 ..SimConfig::default()
             },
             plant: self

@@ -134,7 +134,7 @@ impl Emulator {
                 .plant
                 .clone()
                 .unwrap_or_else(crate::plant::PlantConfig::default_config);
-            emulator.run_plant(plant, config.camera.as_deref())?;
+            emulator.run_plant(plant, config.camera.as_deref(), config.sim.clock.clone())?;
         }
         Ok(emulator)
     }
@@ -143,6 +143,7 @@ impl Emulator {
         &mut self,
         config: crate::plant::PlantConfig,
         camera: Option<&std::path::Path>,
+        clock: crate::clock::SimClock,
     ) -> Result<(), StartError> {
         use crate::plant_loop::{self, CameraSocket};
         let socket = camera
@@ -156,11 +157,11 @@ impl Emulator {
         let pwm = lock(&self.device).pwm().clone();
         let plant = Arc::new(std::sync::Mutex::new(crate::plant::Plant::new(config)));
         self.plant = Some(plant.clone());
-        let (stop, start) = (self.stop.clone(), std::time::Instant::now());
+        let stop = self.stop.clone();
         let handle = std::thread::Builder::new()
             .name("hil-sim-plant".into())
             .spawn(move || {
-                plant_loop::run(plant, pwm, socket, start, stop);
+                plant_loop::run(plant, pwm, socket, clock, stop);
                 Ok(())
             })
             .map_err(|e| StartError::Thread("plant", e))?;

@@ -7,9 +7,12 @@ use std::os::unix::net::{UnixListener, UnixStream};
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
-use std::time::{Duration, Instant};
+use std::time::Duration;
+
+use marionette_firmware::Clock;
 
 use crate::camera::{format_frame, Camera};
+use crate::clock::SimClock;
 use crate::plant::{Plant, PlantConfig};
 use crate::pwm::RecordingPwm;
 
@@ -67,15 +70,16 @@ impl Drop for CameraSocket {
 /// The plant as the emulator runs it, shared with whoever wants to look (tests, pictures).
 pub type SharedPlant = Arc<Mutex<Plant>>;
 
-/// Runs the plant until `stop`: integrates to real time from `start`, reads the PWM outputs, emits
-/// camera frames at the camera's rate.
+/// Runs the plant until `stop`: integrates to the device's `clock` (from now), reads the PWM outputs,
+/// emits camera frames at the camera's rate (time stamps on that clock).
 pub fn run(
     plant: SharedPlant,
     pwm: RecordingPwm,
     mut socket: Option<CameraSocket>,
-    start: Instant,
+    clock: SimClock,
     stop: Arc<AtomicBool>,
 ) {
+    let start_us = clock.now_us();
     let config: PlantConfig = plant
         .lock()
         .unwrap_or_else(|e| e.into_inner())
@@ -86,7 +90,7 @@ pub fn run(
     let mut next_frame_s = 0.0;
     while !stop.load(Ordering::SeqCst) {
         std::thread::sleep(PLANT_PERIOD);
-        let now_s = start.elapsed().as_secs_f64();
+        let now_s = clock.now_us().saturating_sub(start_us) as f64 / 1e6;
         let pulses = pwm.log().current;
         let mut p = plant.lock().unwrap_or_else(|e| e.into_inner());
         p.command(&pulses);
@@ -105,9 +109,8 @@ pub fn run(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::clock::SimClock;
     use marionette_firmware::player::SERVO_FRAME_US;
-    use marionette_firmware::{Clock, Player, PlayerConfig, CHANNELS};
+    use marionette_firmware::{Player, PlayerConfig, CHANNELS};
     use marionette_protocol::table::{motor_table, MotorTable, ProgramSpec};
 
     #[test]

@@ -31,6 +31,15 @@ pub struct BabbleArgs {
     /// Seed of the perturbations and of the inverse model's weights.
     #[arg(long, default_value_t = 11)]
     seed: u64,
+    /// Temporary goals along the path (fewer: a coarser inverse model, quicker babbling).
+    #[arg(long, default_value_t = PlanConfig::default().goals)]
+    goals: usize,
+    /// Practice rounds after babbling.
+    #[arg(long, default_value_t = PlanConfig::default().rehearsals)]
+    rehearsals: usize,
+    /// The device's clock runs this many times faster than real time (`hil-sim --speed`).
+    #[arg(long, default_value_t = 1.0)]
+    speed: f64,
 }
 
 /// `marionette perform`.
@@ -53,6 +62,9 @@ pub struct PerformArgs {
     /// Print one JSON object: {"concept", "rms_error_fraction", "recognized_as", ...}.
     #[arg(long)]
     json: bool,
+    /// The device's clock runs this many times faster than real time (`hil-sim --speed`).
+    #[arg(long, default_value_t = 1.0)]
+    speed: f64,
 }
 
 fn concept_id(memory: &Memory, name: &str, file: &std::path::Path) -> Result<ConceptId> {
@@ -81,10 +93,13 @@ pub fn run_babble(a: &BabbleArgs) -> Result<()> {
     let mut body = DeviceBody {
         client: &mut client,
         camera: &camera,
+        speed: a.speed,
     };
     let mut cfg = PlanConfig::default();
     cfg.babble.seed = a.seed;
     cfg.train.seed = a.seed;
+    cfg.goals = a.goals.max(2);
+    cfg.rehearsals = a.rehearsals;
     let rest = [1500; CHANNELS];
     for id in ids {
         let name = memory
@@ -171,6 +186,7 @@ pub fn run_perform(a: &PerformArgs) -> Result<()> {
     let mut body = DeviceBody {
         client: &mut client,
         camera: &camera,
+        speed: a.speed,
     };
     let p = perform(&mut body, &program, &hmm)?;
     let learner = Learner { memory };

@@ -19,6 +19,9 @@ pub struct DeviceBody<'a, T: Transport> {
     pub client: &'a mut Client<T>,
     /// The camera.
     pub camera: &'a CameraClient,
+    /// How many times faster than the host's clock the device's runs (`hil-sim --speed`; 1 for a real
+    /// device): programs play, and camera time stamps advance, that much faster.
+    pub speed: f64,
 }
 
 impl<T: Transport> Body for DeviceBody<'_, T> {
@@ -38,11 +41,12 @@ impl<T: Transport> Body for DeviceBody<'_, T> {
         let start = Instant::now();
         self.client.play(SCRATCH_ID)?;
         let length_ms = (keyframes.len() - 1) as f64 * 1000.0 / rate_hz as f64 + tail_ms;
-        let end = start + Duration::from_secs_f64(length_ms / 1000.0);
+        let speed = self.speed.max(1e-3);
+        let end = start + Duration::from_secs_f64(length_ms / 1000.0 / speed);
+        // The watchdog counts device time: feed it every 100 ms of it.
+        let feed = Duration::from_secs_f64(0.1 / speed);
         while Instant::now() < end {
-            std::thread::sleep(
-                Duration::from_millis(100).min(end.saturating_duration_since(Instant::now())),
-            );
+            std::thread::sleep(feed.min(end.saturating_duration_since(Instant::now())));
             if Instant::now() < end {
                 self.client.keep_alive()?;
             }
@@ -53,7 +57,9 @@ impl<T: Transport> Body for DeviceBody<'_, T> {
         let frames = self.camera.since(start);
         let cam_start = frames
             .iter()
-            .map(|f| f.t_ms as f64 - f.received.duration_since(start).as_secs_f64() * 1000.0)
+            .map(|f| {
+                f.t_ms as f64 - f.received.duration_since(start).as_secs_f64() * 1000.0 * speed
+            })
             .fold(f64::MIN, f64::max);
         Ok(frames
             .iter()

@@ -200,6 +200,7 @@ impl<T: Transport> Robot for DeviceRobot<T> {
             let mut body = DeviceBody {
                 client: &mut self.client,
                 camera,
+                speed: 1.0,
             };
             let centre = observe(&mut body, rest, cfg.babble.rate_hz)?;
             let (program, _) = perform::learn_program(&mut body, id, &hmm, rest, centre, &cfg)?;
