@@ -56,12 +56,12 @@ fn babble_then_perform_one_concept_through_hil_sim() {
     let dir = tempfile::tempdir().unwrap();
     let memory_path = dir.path().join("memory.json");
     let memory = learned_memory(&memory_path);
-    let concept = "circle";
+    let concept = "brace";
     let id = memory
         .concepts
         .iter()
         .find(|c| c.name == concept)
-        .expect("the relational set has circles")
+        .expect("the relational set has braces")
         .id;
     assert!(memory.motor.program(id).is_none());
 
