@@ -970,6 +970,54 @@ mod tests {
     }
 
     #[test]
+    fn empty_and_one_frame_sequences_batch_with_long_ones() {
+        let mut rng = ChaCha8Rng::seed_from_u64(5);
+        let long = curves(&mut rng, 2, 3);
+        let cfg = HmmConfig {
+            n_states: 4,
+            max_iter: 2,
+            ..HmmConfig::default()
+        };
+        let (hmm, _) = cfg.fit(&long, &[1.0; 3], &mut rng).unwrap();
+        let empty = Sequence::new(2, Vec::new()).unwrap();
+        let one = Sequence::new(2, vec![0.5, -0.5]).unwrap();
+        let seqs = vec![
+            long[0].clone(),
+            empty.clone(),
+            one.clone(),
+            long[2].clone(),
+            one,
+            empty,
+        ];
+        let refs: Vec<&Sequence> = seqs.iter().collect();
+        let k = Kernel::new(&hmm);
+        for (x, got) in seqs.iter().zip(k.log_likelihoods(&refs)) {
+            let want = log_likelihood_log_domain(&hmm, x);
+            assert!(close(got, want), "{} frames: {got} vs {want}", x.len());
+        }
+        // Statistics: the empty sequences add nothing, the others what the log domain says.
+        let weights = [1.0; 6];
+        let (mut fast, mut exact) = (k.accumulator(), k.accumulator());
+        let lost = k.accumulate(&seqs, &weights, &mut Workspace::default(), &mut fast);
+        for &i in &lost {
+            accumulate_log_domain(&k, &hmm, &seqs[i], 1.0, &mut fast);
+        }
+        for x in seqs.iter().filter(|x| !x.is_empty()) {
+            accumulate_log_domain(&k, &hmm, x, 1.0, &mut exact);
+        }
+        assert_eq!(fast.frames, exact.frames);
+        assert!(close(fast.ll, exact.ll), "{} vs {}", fast.ll, exact.ll);
+        let (s1, t1, m1) = fast.finish(&k);
+        let (s2, t2, m2) = exact.finish(&k);
+        for (a, b) in s1.iter().chain(&t1).zip(s2.iter().chain(&t2)) {
+            assert!(close(*a, *b), "{a} vs {b}");
+        }
+        for (a, b) in m1.iter().zip(&m2) {
+            assert!(close(a.occ, b.occ) && close(a.sum_sq[3], b.sum_sq[3]));
+        }
+    }
+
+    #[test]
     fn the_exponential_is_accurate_to_a_few_ulps_and_zero_far_below() {
         let mut worst = 0.0f64;
         for i in 0..=200_000 {
