@@ -182,33 +182,39 @@ fn teach_and_recall(can: bool) {
         fr.accuracy
     );
 
-    // Corrupt one prototype in the device's table through the protocol: its guesses must change.
+    // Corrupt, through the protocol, every model of the concept the device named most often: each is
+    // moved far from every gesture, so each demo it named must now be named otherwise.
+    let mut named: std::collections::BTreeMap<&str, usize> = Default::default();
+    for rec in recognised {
+        if let Some(name) = rec[1].as_str() {
+            *named.entry(name).or_default() += 1;
+        }
+    }
+    let (victim_name, victim_count) = named.into_iter().max_by_key(|&(_, c)| c).unwrap();
     let mut mem = learner.memory.clone();
     let victim = mem
-        .models
+        .concepts
         .iter()
-        .position(|m| m.kind == marionette_host::learner::ModelKind::Prototype)
-        .unwrap();
-    let bad = {
-        let h = &mem.models[victim].hmm;
-        // A model whose every state sits on the gestures' typical displacement: it wins every demo.
-        let states: Vec<_> = h
+        .find(|c| c.name == victim_name)
+        .unwrap()
+        .id;
+    for m in mem.models.iter_mut().filter(|m| m.concept == victim) {
+        let h = &m.hmm;
+        let states = h
             .states()
             .iter()
-            .map(|g| {
-                marionette_host::hmm::Gaussian::new(vec![0.0, 0.0], nalgebra_identity(50.0))
-                    .unwrap_or_else(|_| g.clone())
+            .map(|_| {
+                marionette_host::hmm::Gaussian::new(vec![1e4, 1e4], nalgebra_identity(1.0)).unwrap()
             })
             .collect();
-        marionette_host::hmm::GaussianHmm::new(
+        m.hmm = marionette_host::hmm::GaussianHmm::new(
             h.start().to_vec(),
             h.trans().to_vec(),
             states,
             h.occupancy().to_vec(),
         )
-        .unwrap()
-    };
-    mem.models[victim].hmm = bad;
+        .unwrap();
+    }
     let corrupt_path = dir.path().join("corrupt.json");
     mem.save(&corrupt_path).unwrap();
     let mut c = marionette();
@@ -226,8 +232,9 @@ fn teach_and_recall(can: bool) {
         .filter(|(a, b)| a[1] != b[1])
         .count();
     assert!(
-        changed > 0,
-        "a corrupted model on the device changed no guess: the device's scores are not used"
+        changed >= victim_count,
+        "corrupting the models of {victim_name} on the device changed {changed} of the {victim_count} \
+         guesses it named: the device's scores are not used"
     );
     drop(sim);
 }
