@@ -34,7 +34,7 @@ pub struct BabbleArgs {
     /// Temporary goals along the path (fewer: a coarser inverse model, quicker babbling).
     #[arg(long, default_value_t = PlanConfig::default().goals)]
     goals: usize,
-    /// Practice rounds after babbling.
+    /// Practice rounds after babbling (each plays the program and re-aims it; 0: none).
     #[arg(long, default_value_t = PlanConfig::default().rehearsals)]
     rehearsals: usize,
     /// The device's clock runs this many times faster than real time (`hil-sim --speed`).

@@ -33,7 +33,8 @@ pub struct PlanConfig {
     /// there (pixels), so that the inverse model interpolates at the ends instead of extrapolating.
     pub beyond_ends_px: f64,
     /// Practice rounds after babbling: each plays the program and re-aims every point by where the hand
-    /// missed it; the program that played best is kept.
+    /// missed it; the re-aimed program is played once more at the end, and the one that played best is
+    /// kept (so `rehearsals + 1` plays; none with 0).
     pub rehearsals: usize,
     /// How much of the miss a practice round re-aims by.
     pub rehearsal_gain: f64,
@@ -188,6 +189,9 @@ pub fn learn_program(
     // or two where its data are sparse or noisy (corners, the ends), enough to make a tick look like a
     // chevron to the learner.
     let mut program = program_for(&poses);
+    if cfg.rehearsals == 0 {
+        return Ok((program, report));
+    }
     let mut aims = px.clone();
     let mut best: Option<(f64, MotorProgram)> = None;
     for round in 0..=cfg.rehearsals {
