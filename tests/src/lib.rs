@@ -43,6 +43,34 @@ pub fn hil_sim_binary() -> PathBuf {
     })
 }
 
+/// A command running the `marionette` binary that cargo built beside this test binary.
+///
+/// # Panics
+/// When there is none, saying how to get one.
+pub fn marionette() -> Command {
+    let exe = std::env::current_exe().expect("the test binary's path");
+    let bin = exe
+        .parent()
+        .and_then(Path::parent)
+        .map(|d| d.join("marionette"))
+        .filter(|p| p.is_file());
+    Command::new(bin.expect("the marionette binary beside the tests: run cargo test --workspace"))
+}
+
+/// `out`, after checking that its command succeeded.
+///
+/// # Panics
+/// When it failed: the message names `what` and shows its stderr.
+pub fn ok(out: Output, what: &str) -> Output {
+    assert!(
+        out.status.success(),
+        "{what} failed: {}\n{}",
+        out.status,
+        String::from_utf8_lossy(&out.stderr)
+    );
+    out
+}
+
 /// Starts `hil-sim` with `args` and waits for its `ready` block.
 ///
 /// # Panics

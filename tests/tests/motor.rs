@@ -7,34 +7,13 @@
 //! `--rehearsals`) instead of 40 and 3. Everything else is the same path as a real session.
 
 use std::path::Path;
-use std::process::{Command, Output};
 use std::time::Instant;
 
 use marionette_host::data::{self, FeatureConfig};
 use marionette_host::learner::{Learner, LearnerConfig, Memory, OracleTeacher};
-use marionette_tests::{repo_root, start_hil_sim};
+use marionette_tests::{marionette, ok, repo_root, start_hil_sim};
 
 const SPEED: &str = "4";
-
-fn marionette() -> Command {
-    let exe = std::env::current_exe().unwrap();
-    let bin = exe
-        .parent()
-        .and_then(Path::parent)
-        .map(|d| d.join("marionette"))
-        .filter(|p| p.is_file());
-    Command::new(bin.expect("the marionette binary beside the tests: run cargo test --workspace"))
-}
-
-fn ok(out: Output, what: &str) -> Output {
-    assert!(
-        out.status.success(),
-        "{what} failed: {}\n{}",
-        out.status,
-        String::from_utf8_lossy(&out.stderr)
-    );
-    out
-}
 
 /// The memory of the motor figures (host/src/motor/tests.rs): every relational demo, oracle teacher,
 /// learner seed 7.

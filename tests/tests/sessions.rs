@@ -2,33 +2,13 @@
 //! the serial pseudo-terminal and over the SLCAN pseudo-terminal, on the folds `marionette split` writes.
 
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output, Stdio};
+use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
 use marionette_host::data::{self, FeatureConfig};
 use marionette_host::eval::{self, EvalConfig};
 use marionette_host::learner::{Learner, LearnerConfig, Memory};
-use marionette_tests::{repo_root, start_hil_sim};
-
-fn marionette() -> Command {
-    let exe = std::env::current_exe().unwrap();
-    let bin = exe
-        .parent()
-        .and_then(Path::parent)
-        .map(|d| d.join("marionette"))
-        .filter(|p| p.is_file());
-    Command::new(bin.expect("the marionette binary beside the tests: run cargo test --workspace"))
-}
-
-fn ok(out: Output, what: &str) -> Output {
-    assert!(
-        out.status.success(),
-        "{what} failed: {}\n{}",
-        out.status,
-        String::from_utf8_lossy(&out.stderr)
-    );
-    out
-}
+use marionette_tests::{marionette, ok, repo_root, start_hil_sim};
 
 fn sample() -> PathBuf {
     repo_root().join("data/dollar1/relational.jsonl")
