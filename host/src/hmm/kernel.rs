@@ -5,8 +5,9 @@
 //! on a batch of four sequences of similar length, each in its own lane of a `[f64; 4]` block. Every
 //! operation is then lane-wise — emissions, the shift, `exp`, the transitions, the normalisation, the
 //! statistics — with no shuffles or horizontal sums, and the four recursions' latencies overlap. A
-//! per-sequence kernel with states in the lanes measured half as fast: a left-to-right model's
-//! transitions shift values across lanes, and the per-frame sums and maxima are horizontal.
+//! per-sequence kernel with states in the lanes (tried first) halved the instructions but not the time: a
+//! left-to-right model's transitions shift values across lanes, and the per-frame sums and maxima are
+//! horizontal.
 //!
 //! Lanes differ only in where their sequence ends (a shorter one's lane idles, masked, until the batch
 //! ends), in the rare frame whose mass underflows (that lane alone is redone in the log domain), and in
