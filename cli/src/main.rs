@@ -13,6 +13,7 @@ mod learn;
 mod motor;
 mod session;
 mod video;
+mod web;
 
 use std::process::ExitCode;
 
@@ -60,6 +61,8 @@ enum Command {
     Babble(motor::BabbleArgs),
     /// Perform a concept open loop, record it with the camera, compare with its target, recognise it.
     Perform(motor::PerformArgs),
+    /// Teach from a browser: serve a local page where a person draws, the robot guesses and performs, the person says yes or no.
+    Web(Box<web::WebArgs>),
 }
 
 #[derive(Args)]
@@ -116,5 +119,6 @@ fn run(cli: Cli) -> Result<()> {
         Command::Demo(a) => demo::run_demo(&a),
         Command::Babble(a) => motor::run_babble(&a),
         Command::Perform(a) => motor::run_perform(&a),
+        Command::Web(a) => web::run_web(&a),
     }
 }
