@@ -4,11 +4,11 @@
 
 use marionette_protocol::table::MAX_STATES;
 
-use crate::forward::{Arrays, MAX_QUADRATIC};
-use crate::math::{exp, ln};
+use crate::arrays::Arrays;
+use crate::math::{exp, ln, EXP_ZERO_BELOW};
 
-/// `libm::expf(x)` is 0 for every `x` below this (it underflows past the smallest subnormal).
-pub(crate) const EXP_ZERO_BELOW: f32 = -104.0;
+/// Largest quadratic form used; keeps log-densities finite for huge (finite) features.
+pub(crate) const MAX_QUADRATIC: f32 = 1e30;
 
 /// `log b_j(x)` for every state into `out[..n]`, for a dimension known at compile time (so the quadratic
 /// form is unrolled; see [`log_densities`]).
@@ -105,7 +105,7 @@ pub(crate) fn predict(
 }
 
 /// ln(sum exp(v)) of finite-or-minus-infinity values; `-inf` when all are. The largest term contributes
-/// exactly 1 and terms more than 104 below it exactly 0 (as `expf` would), so a column with one live term
+/// exactly 1 and terms more than 104 below it exactly 0 (as `exp` would), so a column with one live term
 /// costs no `exp` and no `ln`.
 pub(crate) fn log_sum_exp(v: &[f32]) -> f32 {
     let mut m = f32::NEG_INFINITY;

@@ -17,6 +17,8 @@
 #![no_std]
 #![deny(missing_docs)]
 
+mod arrays;
+mod banded;
 pub mod can;
 pub mod device;
 pub mod fake_flash;

@@ -1,12 +1,123 @@
-//! The streaming scorer: the forward state of every model of the active table, updated frame by frame
-//! (the per-model step is in [`crate::forward`]), ranked at the end of a demonstration.
+//! The streaming scorer: the forward state of every model of the active table, updated frame by frame,
+//! ranked at the end of a demonstration. Which step a model runs (dense scaled, banded scaled, or log
+//! domain; [`crate::forward`], [`crate::banded`]) is decided once per model at [`Scorer::begin`].
 
-use marionette_protocol::table::{ModelTable, MAX_MODELS};
+use marionette_protocol::table::{ModelTable, ModelView, MAX_MODELS};
 use marionette_protocol::ModelKind;
 use marionette_protocol::{Ranking, Score, MAX_NAME};
 
-pub use crate::forward::{forward_step, score_sequence, Forward, MIN_SCALE};
-use crate::forward::{log_step, step, Arrays, Scratch, MIN_DENSE_TRANSITION};
+use crate::arrays::{Arrays, Scratch, SCRATCH};
+use crate::banded::{band_of, banded_step, DENSE};
+use crate::forward::{log_step, step, MIN_DENSE_TRANSITION};
+pub use crate::forward::{Forward, MIN_SCALE};
+
+/// How a model's frames are computed, from its transitions.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) enum Path {
+    /// Every transition at least `MIN_DENSE_TRANSITION`: the dense scaled step.
+    Dense,
+    /// No backward transition, no jump beyond the band: the banded scaled step.
+    Banded(u8),
+    /// Anything else: wholly in the log domain.
+    Log,
+}
+
+impl Path {
+    /// The path of a model of `n` states; `at(k)` is `(ln a_k, a_k)` of transition `k` (row-major).
+    fn of(n: usize, at: impl Fn(usize) -> (f32, f32)) -> Self {
+        let band = band_of(n, |k| at(k).0);
+        if band != DENSE {
+            Path::Banded(band)
+        } else if (0..n * n).all(|k| at(k).1 >= MIN_DENSE_TRANSITION) {
+            Path::Dense
+        } else {
+            Path::Log
+        }
+    }
+
+    fn of_arrays(a: &Arrays<'_>) -> Self {
+        Self::of(a.n, |k| (a.log_trans[k], a.trans[k]))
+    }
+
+    fn of_view(m: &ModelView<'_>) -> Self {
+        Self::of(m.n_states, |k| (m.log_trans.get(k), m.trans.get(k)))
+    }
+}
+
+/// One frame of model `a` by `path`.
+#[inline(always)]
+fn step_by(
+    a: &Arrays<'_>,
+    path: Path,
+    f: &mut Forward,
+    x: &[f32],
+    first: bool,
+    scratch: &mut Scratch,
+) {
+    match path {
+        Path::Dense => step(a, f, x, first, scratch),
+        Path::Banded(band) => banded_step(a, band as usize, f, x, first, scratch),
+        Path::Log => log_step(a, f, x, first),
+    }
+}
+
+/// One frame of the forward recursion for one model; `first` for the demo's first frame.
+pub fn forward_step(m: &ModelView<'_>, f: &mut Forward, x: &[f32], first: bool) {
+    match Arrays::of(m) {
+        Some(a) if x.len() >= a.d => {
+            step_by(&a, Path::of_arrays(&a), f, x, first, &mut Scratch::new())
+        }
+        Some(_) => {}
+        None => step_unaligned(m, f, x, first),
+    }
+}
+
+/// Copies the arrays of an unaligned table to the stack first (host buffers; never on the device).
+#[inline(never)]
+fn step_unaligned(m: &ModelView<'_>, f: &mut Forward, x: &[f32], first: bool) {
+    let mut buf = [0f32; SCRATCH];
+    let mut at = 0;
+    let parts = [
+        m.log_init,
+        m.log_trans,
+        m.trans,
+        m.means,
+        m.chol,
+        m.log_norm,
+    ];
+    let mut ranges = [(0, 0); 6];
+    for (r, part) in ranges.iter_mut().zip(parts) {
+        let n = part.len().min(SCRATCH - at);
+        for (b, v) in buf[at..at + n].iter_mut().zip(part.iter()) {
+            *b = v;
+        }
+        *r = (at, at + n);
+        at += n;
+    }
+    let s = |k: usize| &buf[ranges[k].0..ranges[k].1];
+    let a = Arrays {
+        n: m.n_states.min(marionette_protocol::table::MAX_STATES),
+        d: m.dim.min(marionette_protocol::MAX_DIM),
+        log_init: s(0),
+        log_trans: s(1),
+        trans: s(2),
+        means: s(3),
+        chol: s(4),
+        log_norm: s(5),
+    };
+    if a.complete() && x.len() >= a.d {
+        step_by(&a, Path::of_arrays(&a), f, x, first, &mut Scratch::new());
+    }
+}
+
+/// log P(frames | model) of a whole sequence (`frames` row-major, `model.dim` values per frame).
+pub fn score_sequence(m: &ModelView<'_>, frames: &[f32]) -> f32 {
+    let mut f = Forward::new();
+    for (t, x) in frames.chunks_exact(m.dim.max(1)).enumerate() {
+        forward_step(m, &mut f, x, t == 0);
+    }
+    f.log_likelihood()
+}
 
 /// The forward states of every model of a table, for one demonstration at a time.
 pub struct Scorer {
@@ -16,13 +127,14 @@ pub struct Scorer {
     frames: u32,
 }
 
-/// Where a model's arrays are in the table (found at [`Scorer::begin`], so frames skip the record parsing).
+/// Where a model's arrays are in the table and how its frames run (found at [`Scorer::begin`], so frames
+/// skip the record parsing).
 #[derive(Debug, Clone, Copy)]
 struct Place {
     word: u32,
     n: u8,
     d: u8,
-    log_domain: bool,
+    path: Path,
 }
 
 impl Place {
@@ -30,7 +142,7 @@ impl Place {
         word: u32::MAX,
         n: 0,
         d: 0,
-        log_domain: false,
+        path: Path::Log,
     };
 }
 
@@ -56,18 +168,16 @@ impl Scorer {
         self.count = table.len().min(MAX_MODELS);
         self.frames = 0;
         self.models = [Forward::new(); MAX_MODELS];
-        let places = self.places.iter_mut().zip(self.models.iter_mut());
-        for (i, (p, f)) in places.enumerate().take(self.count) {
+        for (i, p) in self.places.iter_mut().enumerate().take(self.count) {
             *p = match (table.model(i), table.arrays_word(i)) {
                 (Some(m), Some(word)) => Place {
                     word: word as u32,
                     n: m.n_states as u8,
                     d: m.dim as u8,
-                    log_domain: m.trans.iter().any(|t| t < MIN_DENSE_TRANSITION),
+                    path: Path::of_view(&m),
                 },
                 _ => Place::NONE,
             };
-            f.set_log_domain(p.log_domain);
         }
     }
 
@@ -86,8 +196,7 @@ impl Scorer {
             let fast =
                 words.and_then(|w| Arrays::at(w, p.word as usize, p.n as usize, p.d as usize));
             match fast {
-                Some(a) if x.len() >= a.d && p.log_domain => log_step(&a, f, x, first),
-                Some(a) if x.len() >= a.d => step(&a, f, x, first, &mut scratch),
+                Some(a) if x.len() >= a.d => step_by(&a, p.path, f, x, first, &mut scratch),
                 Some(_) => {}
                 None => {
                     if let Some(m) = table.model(i) {

@@ -179,7 +179,7 @@ fn true_zero_probabilities_score_like_the_reference() {
 }
 
 #[test]
-fn the_scorer_runs_sparse_models_in_the_log_domain() {
+fn the_scorer_scores_sparse_models_like_the_reference() {
     let mut rng = Rng(29);
     let mut hmms: Vec<Hmm> = (0..6)
         .map(|i| Hmm::random(&mut rng, 8, 2, i % 2 == 0))
@@ -203,6 +203,99 @@ fn the_scorer_runs_sparse_models_in_the_log_domain() {
                 h.reference_log_likelihood(&x),
             );
             assert!(agree(got, want), "model {i}: {got} vs {want}");
+        }
+    }
+}
+
+/// A left-to-right model with exact zeros (the banded step) and one with a skip (band 2).
+fn banded(rng: &mut Rng, n: usize, d: usize, skip: bool) -> Hmm {
+    let mut hmm = Hmm::random(rng, n, d, true);
+    for i in 0..n {
+        for j in 0..n {
+            let keep = j == i || j == i + 1 || (skip && j == i + 2);
+            hmm.trans[i * n + j] = if keep { 0.2 + rng.uniform() } else { 0.0 };
+        }
+        let s: f64 = hmm.trans[i * n..(i + 1) * n].iter().sum();
+        hmm.trans[i * n..(i + 1) * n]
+            .iter_mut()
+            .for_each(|v| *v /= s);
+    }
+    hmm.init
+        .iter_mut()
+        .enumerate()
+        .for_each(|(i, p)| *p = f64::from(i == 0));
+    hmm
+}
+
+#[test]
+fn banded_models_keep_the_shares_f32_would_lose() {
+    // Data from the last state first, then walking back through the chain: the states behind the front
+    // decay far below what f32 holds, and are exactly what the later frames need.
+    let mut rng = Rng(31);
+    for (case, skip) in [(0, false), (1, true), (2, false)] {
+        let hmm = banded(&mut rng, 10, 2, skip);
+        let bytes = table_of(std::slice::from_ref(&hmm));
+        let table = ModelTable::parse(&bytes).unwrap();
+        let m = table.model(0).unwrap();
+        let mut x: Vec<f32> = vec![];
+        for t in 0..80 {
+            let s = if case == 2 {
+                (t / 3) % 10
+            } else {
+                9 - (t / 8).min(9)
+            };
+            x.extend([
+                hmm.means[s * 2] as f32 + 0.1,
+                hmm.means[s * 2 + 1] as f32 - 0.1,
+            ]);
+        }
+        let (got, want) = (score_sequence(&m, &x), hmm.reference_log_likelihood(&x));
+        assert!(agree(got, want), "case {case}: {got} vs {want}");
+        // The banded step ran (some states linear at every frame) and kept some shares as their ln.
+        let mut f = marionette_firmware::Forward::new();
+        let mut kept = 0;
+        for (t, v) in x.chunks_exact(2).enumerate() {
+            marionette_firmware::forward_step(&m, &mut f, v, t == 0);
+            assert_ne!(
+                f.log_states(),
+                0x3ff,
+                "case {case} frame {t}: wholly in the log domain"
+            );
+            kept += (f.log_states() != 0) as usize;
+        }
+        assert!(
+            kept > 10,
+            "case {case}: {kept} frames kept shares as their ln"
+        );
+        assert_eq!(f.log_likelihood().to_bits(), got.to_bits());
+    }
+}
+
+#[test]
+fn banded_models_match_the_reference_on_their_own_and_other_data() {
+    let mut rng = Rng(37);
+    for case in 0..60 {
+        let (n, d) = (2 + case % 15, 1 + case % 4);
+        let mut hmm = banded(&mut rng, n, d, case % 4 == 1);
+        if case % 5 == 3 {
+            // A transition too small for f32's linear products, as the learner can fit one (e^-147).
+            let i = (n - 1) / 2;
+            hmm.trans[i * n + i] = 1e-64;
+            let s: f64 = hmm.trans[i * n..(i + 1) * n].iter().sum();
+            hmm.trans[i * n..(i + 1) * n]
+                .iter_mut()
+                .for_each(|v| *v /= s);
+        }
+        let bytes = table_of(std::slice::from_ref(&hmm));
+        let table = ModelTable::parse(&bytes).unwrap();
+        let other = Hmm::random(&mut rng, n, d, false);
+        for source in [&hmm, &other] {
+            let x = source.sample(&mut rng, 20 + case * 4);
+            let (got, want) = (
+                score_sequence(&table.model(0).unwrap(), &x),
+                hmm.reference_log_likelihood(&x),
+            );
+            assert!(agree(got, want), "case {case} n {n} d {d}: {got} vs {want}");
         }
     }
 }

@@ -11,6 +11,7 @@ use std::time::Duration;
 use marionette_firmware::fake_flash::FakeNor;
 use marionette_firmware::{Clock, Device, PlayerConfig, Pwm, StorageLayout};
 use marionette_host::data::{self, Demo, FeatureConfig};
+use marionette_host::hmm::Topology;
 use marionette_host::learner::{Learner, LearnerConfig, OracleTeacher};
 use marionette_host::tables::model_table_for;
 use marionette_link::{Client, ClientConfig, LinkError, Transport};
@@ -22,11 +23,14 @@ fn demos() -> Vec<Demo> {
         .unwrap()
 }
 
-/// A memory learned from every other demo (prototypes and exemplars of all six concepts).
-fn learned() -> (Learner, Vec<Demo>) {
+/// A memory learned from every other demo (prototypes and exemplars of all six concepts), with the
+/// learner's models of `topology` (its default is left-to-right).
+fn learned(topology: Topology) -> (Learner, Vec<Demo>) {
     let all = demos();
     let feats = FeatureConfig::default();
-    let mut l = Learner::new(LearnerConfig::default(), 3);
+    let mut config = LearnerConfig::default();
+    config.hmm.topology = topology;
+    let mut l = Learner::new(config, 3);
     let mut t = OracleTeacher::new();
     let (train, test): (Vec<_>, Vec<_>) =
         all.into_iter().enumerate().partition(|(i, _)| i % 2 == 0);
@@ -56,7 +60,16 @@ fn f32_frames(x: &marionette_host::hmm::Sequence) -> Vec<f32> {
 
 #[test]
 fn firmware_f32_scores_agree_with_the_host_and_rank_alike() {
-    let (l, test) = learned();
+    agree_and_rank_alike(LearnerConfig::default().hmm.topology);
+}
+
+#[test]
+fn firmware_f32_scores_of_ergodic_models_agree_with_the_host_and_rank_alike() {
+    agree_and_rank_alike(Topology::Ergodic);
+}
+
+fn agree_and_rank_alike(topology: Topology) {
+    let (l, test) = learned(topology);
     let table = model_table_for(&l.memory, &caps()).unwrap();
     assert!(table.left_out.is_empty());
     let parsed = ModelTable::parse(&table.bytes).unwrap();
@@ -102,7 +115,7 @@ fn firmware_f32_scores_agree_with_the_host_and_rank_alike() {
         assert_eq!(ho[0], fo[0], "demo {}: best model differs", d.id);
     }
     eprintln!(
-        "worst relative difference {worst:e} over {} demos",
+        "{topology:?}: worst relative difference {worst:e} over {} demos",
         test.len()
     );
 }
@@ -175,7 +188,7 @@ impl Transport for InMemory {
 
 #[test]
 fn the_client_uploads_the_learned_models_and_the_device_ranks_demos_like_the_host() {
-    let (l, test) = learned();
+    let (l, test) = learned(LearnerConfig::default().hmm.topology);
     let mut c = Client::connect(
         InMemory::new(),
         ClientConfig {
@@ -215,7 +228,7 @@ fn the_client_uploads_the_learned_models_and_the_device_ranks_demos_like_the_hos
 
 #[test]
 fn a_table_that_does_not_fit_is_refused_before_sending() {
-    let (l, _) = learned();
+    let (l, _) = learned(LearnerConfig::default().hmm.topology);
     let mut c = Client::connect(InMemory::new(), ClientConfig::default()).unwrap();
     let ltm = l.memory.ltm_size();
     let small = Capacities {
@@ -256,7 +269,7 @@ fn a_table_that_does_not_fit_is_refused_before_sending() {
 fn the_scaled_forward_pass_equals_the_log_domain_reference_on_every_pair() {
     // Cross-class pairs of tight left-to-right models are where a scaled pass loses states (a share below
     // 1e-308); scoring must then fall back to the exact log domain.
-    let (l, test) = learned();
+    let (l, test) = learned(LearnerConfig::default().hmm.topology);
     let feats = FeatureConfig::default();
     for d in test.iter().step_by(3) {
         let x = feats.extract(d);
@@ -275,7 +288,7 @@ fn the_scaled_forward_pass_equals_the_log_domain_reference_on_every_pair() {
 
 #[test]
 fn a_lost_reply_is_retried_with_the_same_tag_and_the_command_runs_once() {
-    let (l, _) = learned();
+    let (l, _) = learned(LearnerConfig::default().hmm.topology);
     let mut c = Client::connect(
         InMemory::new(),
         ClientConfig {

@@ -15,6 +15,10 @@ static MODELS_ALIGNED: &Aligned<[u8]> = &Aligned(*include_bytes!("../fixtures/mo
 
 /// The model table built by `fixtures/generate.py` from real demos.
 pub static MODELS: &[u8] = &MODELS_ALIGNED.0;
+static MODELS_LR_ALIGNED: &Aligned<[u8]> = &Aligned(*include_bytes!("../fixtures/models_lr.bin"));
+
+/// The left-to-right model table the learner fits (written by `host/tests/device_bench_fixture.rs`).
+pub static MODELS_LR: &[u8] = &MODELS_LR_ALIGNED.0;
 /// The self-test demo: f32 little-endian (dx, dy) frames.
 pub static SELFTEST: &[u8] = include_bytes!("../fixtures/selftest.bin");
 /// Benchmark demos: u16 count, then per demo u16 frames and the frames.
@@ -23,6 +27,7 @@ pub static BENCH: &[u8] = include_bytes!("../fixtures/bench.bin");
 /// Expected results, generated with the fixtures.
 pub mod expected {
     include!("../fixtures/expected.rs");
+    include!("../fixtures/expected_lr.rs");
 }
 
 #[panic_handler]

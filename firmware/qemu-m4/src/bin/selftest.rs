@@ -14,7 +14,7 @@ use marionette_protocol::frame::{decode_packet, encode_packet};
 use marionette_protocol::table::{write_motor_table, ProgramSpec};
 use marionette_protocol::*;
 use marionette_qemu_m4::{
-    expected, fail, frames, pass, MemPwm, StackMeter, StepClock, MODELS, SELFTEST,
+    expected, fail, frames, pass, MemPwm, StackMeter, StepClock, MODELS, MODELS_LR, SELFTEST,
 };
 
 const SECTOR: usize = 4096;
@@ -86,6 +86,7 @@ fn main() -> ! {
         "stack_bytes: {} (device calls, with this test's own frames)",
         stack.peak()
     );
+    left_to_right();
     hprintln!(
         "device_ram_bytes: {} (Device) + {} (SerialPort buffers)",
         size_of::<Dev<'_>>(),
@@ -223,6 +224,39 @@ fn run(mem: &'static mut [u8]) {
     hprintln!(
         "selftest: ok (12 models, {} frames, worst relative error {:e})",
         ranking.frames,
+        worst
+    );
+}
+
+/// The learner's left-to-right models (banded scaled step) on the self-test demo, read in place, against
+/// the host's f64 scores.
+fn left_to_right() {
+    let Ok(table) = marionette_protocol::table::ModelTable::parse(MODELS_LR) else {
+        check(false, "left-to-right table");
+        fail()
+    };
+    let mut scorer = marionette_firmware::Scorer::new();
+    scorer.begin(&table);
+    for f in frames(SELFTEST) {
+        scorer.push(&table, &f);
+    }
+    let ranking = scorer.ranking(&table);
+    let mut worst = 0.0f64;
+    for (got, &(id, want)) in ranking.scores.iter().zip(expected::EXPECTED_LR.iter()) {
+        let err = (got.log_likelihood as f64 - want).abs();
+        check(got.model_id == id, "left-to-right ranking order");
+        check(
+            err <= (1e-3 * want.abs()).max(1e-2),
+            "left-to-right log-likelihood within 1e-3 relative",
+        );
+        worst = worst.max(err / want.abs());
+    }
+    check(
+        ranking.scores.len() == expected::EXPECTED_LR.len(),
+        "left-to-right ranking length",
+    );
+    hprintln!(
+        "selftest: left-to-right ok (12 models, worst relative error {:e})",
         worst
     );
 }
