@@ -179,7 +179,8 @@ impl<F: Flash, P: Pwm, C: Clock> Device<F, P, C> {
 
     /// Enters or leaves the provisioning state: a board calls it at boot when a person holds its
     /// provisioning input (`hil-sim --provisioning`). In that state a key is taken (`SetKey`, which ends
-    /// the state) and unsigned changes are carried out.
+    /// the state) and unsigned changes are carried out; outside it only signed changes are, so a device
+    /// without a key takes none.
     pub fn set_provisioning(&mut self, on: bool) {
         self.gate.set_provisioning(on);
     }

@@ -3,13 +3,13 @@
 //!
 //! * Open to anyone: `Hello`, `TableStatus`, `TableVerify`, `DeviceInfo`, and `Stop`, which is carried out even when its
 //!   signature is wrong or replayed.
-//! * Changes (`TableBegin`, `TableChunk`, `TableActivate`, `Play`) need a valid signature once the device
-//!   has a key, unless it is in its provisioning state.
+//! * Changes (`TableBegin`, `TableChunk`, `TableActivate`, `Play`) need a valid signature, except in the
+//!   provisioning state; a device without a key refuses them (`NoKey`) until it is provisioned.
 //! * Scoring (`DemoBegin`, `Frame`, `DemoEnd`) is open, except that a demonstration begun by a signed
 //!   request is the signed host's: unsigned requests cannot reset, feed or end it.
 //! * `SetKey` is taken only in the provisioning state, which it ends.
 //!
-//! Only signed requests feed the player's watchdog once the device has a key (a stranger's `Hello`
+//! Outside the provisioning state only signed requests feed the player's watchdog (a stranger's `Hello`
 //! cannot hold a program in motion), and a retry answered from the reply cache never does (it may be a
 //! stranger repeating the host's packet).
 
@@ -22,7 +22,7 @@ use marionette_protocol::{AuthError, Request, WireError};
 pub enum Need {
     /// Anyone may send it.
     Nothing,
-    /// It changes the device: signed, once the device has a key (except while provisioning).
+    /// It changes the device: signed (unsigned only in the provisioning state).
     Signature,
     /// It touches a demonstration: signed when the running demonstration is the signed host's.
     DemoOwner,
@@ -115,10 +115,11 @@ impl Gate {
         self.mark
     }
 
-    /// True when unsigned changes are taken: in the provisioning state, and (for now) while the device
-    /// has no key.
+    /// True when unsigned changes are taken: only in the provisioning state, which a person causes with
+    /// the board in hand. A device without a key outside it takes no change at all, so that nobody on the
+    /// line can use it before its owner has provisioned it.
     pub fn open(&self) -> bool {
-        self.provisioning || self.auth.is_none()
+        self.provisioning
     }
 
     /// Checks a signature against the key and the mark (does not accept the counter).

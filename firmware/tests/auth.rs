@@ -151,6 +151,66 @@ fn a_key_is_taken_only_in_the_provisioning_state_and_survives_a_reboot() {
 }
 
 #[test]
+fn a_device_without_a_key_takes_changes_only_in_the_provisioning_state() {
+    let mut mem = vec![0xFF; LAYOUT.end()];
+    let mut dev = boot(&mut mem);
+    let no_key = Some(Response::Error(WireError::Unauthenticated(
+        AuthError::NoKey,
+    )));
+    let chunks = table_chunks(TableKind::Motor, &motor());
+    assert_eq!(plain(&mut dev, 1, &chunks[0]), no_key);
+    assert_eq!(
+        plain(&mut dev, 2, &Request::TableActivate(TableKind::Motor)),
+        no_key
+    );
+    assert_eq!(
+        plain(&mut dev, 3, &Request::Play(Play { concept_id: 1 })),
+        no_key
+    );
+    let status = plain(&mut dev, 4, &Request::TableStatus(TableKind::Motor));
+    assert!(
+        matches!(
+            status,
+            Some(Response::TableStatus(TableStatus { active: None, .. }))
+        ),
+        "{status:?}"
+    );
+    // Open requests stay open; a signed one cannot be checked.
+    assert_eq!(plain(&mut dev, 5, &Request::Stop), Some(Response::Ok));
+    let host = Host::new(KEY, 10);
+    let (p, mac) = Host::new(KEY, 10).sign(&Request::Play(Play { concept_id: 1 }));
+    assert_eq!(
+        host.send(&mut dev, &p, &mac),
+        Some((
+            Response::Error(WireError::Unauthenticated(AuthError::NoKey)),
+            None
+        )),
+        "refused plainly: there is no key to seal with"
+    );
+
+    // The same device booted with its provisioning input held takes them unsigned.
+    drop(dev);
+    let mut dev = boot(&mut mem);
+    dev.set_provisioning(true);
+    // Begin, chunks, activate.
+    for (i, r) in chunks.iter().enumerate() {
+        let reply = plain(&mut dev, 10 + i as u8, r);
+        assert!(!matches!(reply, Some(Response::Error(_))), "{reply:?}");
+    }
+    let status = plain(&mut dev, 2, &Request::TableStatus(TableKind::Motor));
+    assert!(
+        matches!(
+            status,
+            Some(Response::TableStatus(TableStatus {
+                active: Some(_),
+                ..
+            }))
+        ),
+        "{status:?}"
+    );
+}
+
+#[test]
 fn unsigned_forged_and_other_key_changes_are_refused_and_change_nothing() {
     let mut mem = vec![0xFF; LAYOUT.end()];
     let mut dev = provisioned(&mut mem);

@@ -82,6 +82,8 @@ fn hello_table_upload_and_a_ranking_over_can() {
         PlayerConfig::DEFAULT,
     )
     .unwrap();
+    // Unprovisioned, in its provisioning state: it takes the upload unsigned.
+    dev.set_provisioning(true);
     let mut port = CanPort::new(CanIds::default(), Some(0xCC));
     let hello = exchange(
         &mut dev,

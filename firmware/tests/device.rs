@@ -14,15 +14,19 @@ type Dev<'a> = Device<FakeNor<'a>, RecordingPwm, TestClock>;
 
 const SMALL: StorageLayout = StorageLayout::packed(64 * 1024, 8 * 1024).with_keys(4096);
 
+/// A device booted in its provisioning state and never given a key, so that it takes unsigned changes
+/// (authentication is `tests/auth.rs`'s).
 fn device(mem: &mut [u8], layout: StorageLayout) -> Dev<'_> {
-    Device::new(
+    let mut dev = Device::new(
         FakeNor::new(mem, 4096),
         RecordingPwm::default(),
         TestClock::default(),
         layout,
         PlayerConfig::DEFAULT,
     )
-    .unwrap()
+    .unwrap();
+    dev.set_provisioning(true);
+    dev
 }
 
 /// Sends requests over the serial port; returns every reply.

@@ -180,6 +180,8 @@ fn a_device_uploads_through_busy_rounds_and_scores_with_the_table() {
         PlayerConfig::DEFAULT,
     )
     .unwrap();
+    // Unprovisioned, in its provisioning state: it takes the upload unsigned.
+    device.set_provisioning(true);
     let table = sized(3);
     let mut busy_rounds = 0;
     for req in table_chunks(TableKind::Models, &table) {

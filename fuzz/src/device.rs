@@ -60,8 +60,10 @@ struct Rig<'m> {
 impl<'m> Rig<'m> {
     fn boot(flash: FakeNor<'m>, clock: ScriptClock) -> Self {
         let config = PlayerConfig::DEFAULT;
-        let device = Device::new(flash, CheckedPwm(config), clock, LAYOUT, config)
+        let mut device = Device::new(flash, CheckedPwm(config), clock, LAYOUT, config)
             .expect("the layout fits the flash");
+        // Booted in its provisioning state (never given a key), so that it takes unsigned uploads.
+        device.set_provisioning(true);
         Rig {
             device: Some(device),
             port: SerialPort::new(),

@@ -75,7 +75,8 @@ pub struct Args {
     #[arg(long, value_name = "FILE")]
     pub fault_report: Option<PathBuf>,
     /// Boot in the provisioning state, as a board whose provisioning input is held at boot: the device
-    /// takes a key (`marionette provision`), which ends the state, and carries out unsigned changes.
+    /// takes a key (`marionette provision`), which ends the state, and carries out unsigned changes until
+    /// then. Without it, a device that has no key refuses every change (`Unauthenticated(NoKey)`).
     #[arg(long)]
     pub provisioning: bool,
     /// The plant's geometry and physics (JSON; default: the built-in `hil-sim/plant.json`).

@@ -148,7 +148,7 @@ impl InMemory {
         let mem: &'static mut [u8] =
             Box::leak(vec![0xFF; StorageLayout::DEFAULT.end()].into_boxed_slice());
         let flash = FakeNor::new(mem, 4096);
-        let device = Device::new(
+        let mut device = Device::new(
             flash,
             NullPwm,
             StepClock(std::cell::Cell::new(0)),
@@ -156,6 +156,8 @@ impl InMemory {
             PlayerConfig::DEFAULT,
         )
         .unwrap();
+        // In its provisioning state, never given a key: it takes the client's unsigned uploads.
+        device.set_provisioning(true);
         InMemory {
             device,
             replies: VecDeque::new(),

@@ -41,6 +41,15 @@ fn expecting_silence<T: Transport>(client: &mut Client<T>) {
     });
 }
 
+/// The emulated device booted in its provisioning state and never given a key, so that it takes the
+/// client's unsigned uploads (authentication has its own tests in `tests/tests/auth.rs`).
+fn open_device() -> SimConfig {
+    SimConfig {
+        provisioning: true,
+        ..SimConfig::default()
+    }
+}
+
 fn hello() -> Request {
     Request::Hello(Hello {
         protocol_version: PROTOCOL_VERSION,
@@ -56,8 +65,7 @@ fn status(reply: Response) -> Option<ActiveTable> {
 
 #[test]
 fn hello_over_the_memory_link_is_the_golden_vector() {
-    let (_sim, mut port) =
-        InProcessSim::serial(&SimConfig::default(), FaultConfig::default()).unwrap();
+    let (_sim, mut port) = InProcessSim::serial(&open_device(), FaultConfig::default()).unwrap();
     port.write_all(&golden("HELLO_FRAME")).unwrap();
     let want = golden("REPLY_FRAME");
     let mut got = Vec::new();
@@ -73,7 +81,7 @@ fn hello_over_the_memory_link_is_the_golden_vector() {
 
 #[test]
 fn an_uploaded_table_is_active_and_scores_its_own_means_best() {
-    let (_sim, port) = InProcessSim::serial(&SimConfig::default(), FaultConfig::default()).unwrap();
+    let (_sim, port) = InProcessSim::serial(&open_device(), FaultConfig::default()).unwrap();
     let mut client = serial_client(port);
     let table = example_model_table(3, 4, 0.0);
     client.upload(TableKind::Models, &table).unwrap();
@@ -98,7 +106,7 @@ fn an_uploaded_table_is_active_and_scores_its_own_means_best() {
 
 #[test]
 fn a_streamed_demo_gets_a_guess_every_n_frames_and_the_same_ranking_as_a_whole_one() {
-    let (_sim, port) = InProcessSim::serial(&SimConfig::default(), FaultConfig::default()).unwrap();
+    let (_sim, port) = InProcessSim::serial(&open_device(), FaultConfig::default()).unwrap();
     let mut client = serial_client(port);
     client
         .upload(TableKind::Models, &example_model_table(3, 4, 0.0))
@@ -124,7 +132,7 @@ fn a_streamed_demo_gets_a_guess_every_n_frames_and_the_same_ranking_as_a_whole_o
 
 #[test]
 fn a_reboot_on_the_same_flash_keeps_the_table() {
-    let config = SimConfig::default();
+    let config = open_device();
     let (sim, port) = InProcessSim::serial(&config, FaultConfig::default()).unwrap();
     let mut client = serial_client(port);
     let table = example_model_table(2, 3, 0.0);
@@ -144,7 +152,7 @@ fn a_flash_file_keeps_the_table_across_devices_and_has_the_layout_size() {
     let path = dir.path().join("flash.bin");
     let config = SimConfig {
         flash: FlashBacking::File(path.clone()),
-        ..SimConfig::default()
+        ..open_device()
     };
     let table = example_model_table(2, 3, 0.0);
     let mut device = SimDevice::boot(&config).unwrap();
@@ -187,7 +195,7 @@ fn upload_until_power_cut(device: &mut SimDevice, table: &[u8]) -> bool {
 fn a_power_cut_after_every_number_of_writes_leaves_the_old_or_the_new_table() {
     let old = example_model_table(3, 5, 0.0);
     let new = example_model_table(5, 6, 10.0);
-    let clean = SimConfig::default();
+    let clean = open_device();
     let mut base = SimDevice::boot(&clean).unwrap();
     assert!(upload_until_power_cut(&mut base, &old));
     let flash_with_old = base.into_flash();
@@ -197,7 +205,7 @@ fn a_power_cut_after_every_number_of_writes_leaves_the_old_or_the_new_table() {
         let flash = SimFlash::from_image(flash_with_old.read());
         let config = SimConfig {
             power_cut_after: Some(n),
-            ..SimConfig::default()
+            ..open_device()
         };
         let mut device = SimDevice::boot_on(flash, &config).unwrap();
         let completed = upload_until_power_cut(&mut device, &new);
@@ -229,7 +237,7 @@ fn a_power_cut_after_every_number_of_writes_leaves_the_old_or_the_new_table() {
 fn a_device_without_power_falls_silent() {
     let config = SimConfig {
         power_cut_after: Some(2),
-        ..SimConfig::default()
+        ..open_device()
     };
     let (sim, port) = InProcessSim::serial(&config, FaultConfig::default()).unwrap();
     let mut client = serial_client(port);
@@ -267,7 +275,7 @@ fn damaged_bytes_never_give_a_wrong_reply() {
         flip: 0.01,
         ..FaultConfig::default()
     };
-    let (sim, port) = InProcessSim::serial(&SimConfig::default(), faults).unwrap();
+    let (sim, port) = InProcessSim::serial(&open_device(), faults).unwrap();
     let want = Response::Hello(lock(sim.device()).firmware().hello_reply());
     // The hello of `connect` is retried through the faults; then every hello is sent once.
     let mut client = serial_client_trying(port, 20);
@@ -304,7 +312,7 @@ fn delayed_bytes_arrive_late_and_intact() {
         direction: FaultDirection::ToHost,
         ..FaultConfig::default()
     };
-    let (_sim, port) = InProcessSim::serial(&SimConfig::default(), faults).unwrap();
+    let (_sim, port) = InProcessSim::serial(&open_device(), faults).unwrap();
     let mut client = serial_client(port);
     let start = Instant::now();
     assert!(matches!(
@@ -345,7 +353,7 @@ fn slcan_client(
 #[test]
 fn hello_over_slcan_is_the_golden_packet() {
     let ids = CanIds::default();
-    let (_sim, mut port) = InProcessSim::slcan(&SimConfig::default(), ids).unwrap();
+    let (_sim, mut port) = InProcessSim::slcan(&open_device(), ids).unwrap();
     port.set_timeout(Duration::from_secs(2));
     // A frame before the channel is open is refused; the commands that open it are OKed.
     assert_eq!(command(&mut port, b"t6A0020100"), 0x07);
@@ -366,7 +374,7 @@ fn hello_over_slcan_is_the_golden_packet() {
 #[test]
 fn slcan_uploads_a_table_in_several_iso_tp_messages() {
     let ids = CanIds::default();
-    let (_sim, port) = InProcessSim::slcan(&SimConfig::default(), ids).unwrap();
+    let (_sim, port) = InProcessSim::slcan(&open_device(), ids).unwrap();
     let (mut client, _) = slcan_client(port, 0);
     let table = example_model_table(2, 3, 0.0);
     client.upload(TableKind::Models, &table).unwrap();
@@ -379,7 +387,7 @@ fn playback_is_recorded_on_the_pwm_outputs_with_device_timestamps() {
     use marionette_protocol::table::{motor_table, ProgramSpec};
     let config = SimConfig {
         clock: marionette_hil_sim::SimClock::manual(),
-        ..SimConfig::default()
+        ..open_device()
     };
     let mut device = SimDevice::boot(&config).unwrap();
     let rest = device.pwm().log().events.len();
@@ -437,7 +445,7 @@ fn playback_is_recorded_on_the_pwm_outputs_with_device_timestamps() {
 #[test]
 fn a_long_reply_over_slcan_waits_for_flow_control_between_blocks() {
     let ids = CanIds::default();
-    let (_sim, port) = InProcessSim::slcan(&SimConfig::default(), ids).unwrap();
+    let (_sim, port) = InProcessSim::slcan(&open_device(), ids).unwrap();
     // The client asks for flow control every 2 frames; the tap gives a device that would not wait 5 ms to
     // show it before each flow control goes out.
     let (mut client, log) = slcan_client(port, 2);

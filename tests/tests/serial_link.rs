@@ -30,8 +30,14 @@ fn connect(sim: &HilSim) -> SerialClient {
     connect_trying(sim, ClientConfig::default().tries)
 }
 
+/// hil-sim on `flash`, in its provisioning state and never given a key, so that the unsigned client's
+/// uploads are taken (authentication is `auth.rs`'s).
 fn start_with_flash(flash: &Path, extra: &[&str]) -> (HilSim, SerialClient) {
-    let mut args = vec![OsStr::new("--flash"), flash.as_os_str()];
+    let mut args = vec![
+        OsStr::new("--provisioning"),
+        OsStr::new("--flash"),
+        flash.as_os_str(),
+    ];
     args.extend(extra.iter().map(OsStr::new));
     let sim = start_hil_sim(&args);
     let client = connect(&sim);
@@ -249,7 +255,11 @@ fn playback_shows_up_in_the_pwm_log_within_the_servo_limits() {
     use marionette_protocol::table::{motor_table, ProgramSpec};
     let dir = tempfile::tempdir().unwrap();
     let log = dir.path().join("pwm.txt");
-    let sim = start_hil_sim(&[OsStr::new("--pwm-log"), log.as_os_str()]);
+    let sim = start_hil_sim(&[
+        OsStr::new("--provisioning"),
+        OsStr::new("--pwm-log"),
+        log.as_os_str(),
+    ]);
     let mut client = connect(&sim);
     let keyframes = [[1500u16; 8], [2400; 8], [600; 8]];
     let table = motor_table(&[ProgramSpec {

@@ -107,6 +107,8 @@ fn run(mem: &'static mut [u8]) {
         check(false, "layout");
         fail()
     };
+    // In its provisioning state and never given a key: it takes the unsigned uploads below.
+    dev.set_provisioning(true);
 
     let hello = send(
         &mut dev,
