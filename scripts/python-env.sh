@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # Creates the Python environment of the independent clients under tests/python/ (pyserial, cobs,
-# python-can, can-isotp) in .venv-tests at the repository root, and prints the interpreter to export as
+# python-can, can-isotp) and of the browser test (playwright, driving the system's Chromium; no browser is downloaded)
+# in .venv-tests at the repository root, and prints the interpreter to export as
 # MARIONETTE_PYTHON. Idempotent: an existing venv is reused and only topped up.
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -16,6 +17,6 @@ if [ ! -x "$venv/bin/python" ]; then
     fi
 fi
 "$venv/bin/python" -m pip install --quiet --disable-pip-version-check \
-    pyserial cobs python-can can-isotp >&2
-"$venv/bin/python" -c 'import serial, cobs, can, isotp' # fail here, not in the tests, if one is missing
+    pyserial cobs python-can can-isotp playwright >&2
+"$venv/bin/python" -c 'import serial, cobs, can, isotp, playwright' # fail here, not in the tests, if one is missing
 echo "$PWD/$venv/bin/python"

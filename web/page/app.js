@@ -4,8 +4,10 @@
 
 const $ = (id) => document.getElementById(id);
 // Every message from the server, in order (for the browser test and for anyone debugging the page).
+// Each carries `received_at` (performance.now()), and the pen-ups' times are kept, to measure the delays.
 const messages = [];
 window.marionetteMessages = messages;
+window.marionettePenUps = [];
 
 let hello = { area: 320, step_ms: 16, report_every: 0 };
 let state = { phase: "busy", can_undo: false, recall: false, demo: 0 };
@@ -28,6 +30,7 @@ function connect() {
   };
   ws.onmessage = (ev) => {
     const m = JSON.parse(ev.data);
+    m.received_at = performance.now();
     messages.push(m);
     handle(m);
   };
@@ -96,6 +99,7 @@ function penUp(e) {
   add(e);
   flush();
   send({ type: "end" });
+  window.marionettePenUps.push(performance.now());
   lastStroke = stroke.raw;
   stroke = null;
   setPhase("busy");
@@ -180,6 +184,8 @@ function perform(path) {
     if (id !== animation) return;
     const [ctx, w, h] = sizeCanvas(c);
     ctx.clearRect(0, 0, w, h);
+    // The whole path faintly, the part performed so far over it.
+    drawPath(ctx, path, w, h, path.length, "#c8d3e0", 2);
     const upto = Math.min(path.length, 1 + Math.floor((now - start) / hello.step_ms));
     const hand = drawPath(ctx, path, w, h, upto, "#1d5fa8", 4);
     if (hand) {
@@ -190,7 +196,7 @@ function perform(path) {
     }
     if (upto < path.length) requestAnimationFrame(frame);
   }
-  requestAnimationFrame(frame);
+  frame(start);
 }
 
 // --- the memory panel ----------------------------------------------------------------------------------------

@@ -1,0 +1,253 @@
+"""A person at `marionette web`, played by headless Chromium through the DevTools protocol (Playwright for
+Python, pointed at the system's Chromium: no browser is downloaded).
+
+It starts `marionette web` against a device, opens the page, and draws each demonstration of --demos as
+pointer events at the demonstration's recorded times, in real time (--odd-rate: every other demonstration
+is delivered at three times its recorded event rate, as a 190 Hz pen would, through the same path). Each
+event is dispatched when due and carries its time stamp (`Input.dispatchMouseEvent`'s `timestamp`), so the
+page sees the events' times as a browser sees a pen's, however late the driver runs. It answers as the
+oracle teacher would, from each demonstration's `concept`: Yes when the robot's guess is named so, No
+otherwise, and types the `concept` as the name of a new concept (keys Y/N on even demonstrations, the
+buttons on odd ones). With --kill-at K it kills the server (SIGKILL) after the first answer about
+demonstration K, starts it again with --resume, reloads the page and goes on.
+
+It writes --out, a JSON object: per demonstration the early guesses seen while it was drawn, the settled
+fraction, the time from pen-up to the first question (ms); the Host/Origin checks' answers; and takes a
+screenshot (--screenshot) at demonstration --screenshot-at.
+"""
+
+import argparse
+import asyncio
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+import urllib.error
+import urllib.request
+
+from playwright.async_api import async_playwright
+
+CHROMIUM_FLAGS = [
+    "--no-sandbox",
+    "--disable-gpu",
+    "--disable-quic",
+    "--no-first-run",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+]
+
+
+def start_server(args, resume):
+    cmd = [
+        args.marionette, "web", "--port", args.port, "--memory", args.memory,
+        "--listen", "127.0.0.1:0", "--seed", str(args.seed), "--subject", args.subject,
+        "--timeout-ms", "2000", "--report-every", str(args.report_every),
+    ]
+    if args.record:
+        cmd += ["--record", args.record]
+    if resume:
+        cmd.append("--resume")
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=open(args.server_log, "ab"), text=True)
+    deadline = time.time() + 60
+    while time.time() < deadline:
+        line = proc.stdout.readline()
+        if not line:
+            break
+        if "open http://" in line:
+            return proc, line.split("open ", 1)[1].split()[0]
+    proc.kill()
+    sys.exit(f"marionette web did not print its URL; see {args.server_log}")
+
+
+def status_of(url, headers):
+    req = urllib.request.Request(url, headers=headers)
+    try:
+        with urllib.request.urlopen(req, timeout=10) as r:
+            return r.status
+    except urllib.error.HTTPError as e:
+        return e.code
+
+
+def origin_checks(url):
+    """What the server answers a foreign page: its Origin, its Host, and a WebSocket handshake."""
+    host = url.split("/")[2]
+    ws = {"Connection": "Upgrade", "Upgrade": "websocket", "Sec-WebSocket-Version": "13",
+          "Sec-WebSocket-Key": "dGhlIHNhbXBsZSBub25jZQ=="}
+    return {
+        "same_origin_page": status_of(url, {"Origin": f"http://{host}"}),
+        "foreign_origin_page": status_of(url, {"Origin": "http://evil.example"}),
+        "foreign_host_page": status_of(url, {"Host": "evil.example"}),
+        "foreign_origin_socket": status_of(url + "ws", {**ws, "Origin": "http://evil.example"}),
+        "same_origin_socket": status_of(url + "ws", {**ws, "Origin": f"http://{host}"}),
+    }
+
+
+def events_of(points, rate):
+    """The demonstration's points as pointer events: at its recorded times, or `rate` times as many on the
+    same path (each recorded point among them)."""
+    if rate == 1:
+        return [list(p) for p in points]
+    out = []
+    for a, b in zip(points, points[1:]):
+        for k in range(rate):
+            f = k / rate
+            out.append([a[i] + f * (b[i] - a[i]) for i in range(3)])
+    out.append(list(points[-1]))
+    return out
+
+
+class Page:
+    def __init__(self, page, cdp):
+        self.page, self.cdp, self.seen = page, cdp, 0
+
+    async def messages(self, timeout_s=120):
+        """The messages that arrived since the last call (waits for at least one)."""
+        await self.page.wait_for_function(
+            "n => (window.marionetteMessages || []).length > n", arg=self.seen, timeout=timeout_s * 1000)
+        new = await self.page.evaluate("n => window.marionetteMessages.slice(n)", self.seen)
+        self.seen += len(new)
+        return new
+
+    async def wait_phase(self, phase):
+        await self.page.wait_for_function(
+            "p => (window.marionetteMessages || []).filter(m => m.type === 'state').slice(-1)"
+            ".some(m => m.phase === p)", arg=phase, timeout=120_000)
+
+    async def draw(self, events):
+        """Dispatches `events` ([x, y, t_ms] in data pixels) at their times from now; returns the wall
+        time (s) of the pen-up."""
+        box = await self.page.locator("#area").bounding_box()
+        k = box["width"] / 320.0
+        base = time.time() + 0.05
+        t0 = events[0][2]
+        sends = []
+        for i, (x, y, t) in enumerate(events):
+            kind = "mousePressed" if i == 0 else "mouseReleased" if i == len(events) - 1 else "mouseMoved"
+            due = base + (t - t0) / 1000.0
+            delay = due - time.time()
+            if delay > 0:
+                await asyncio.sleep(delay)
+            msg = {"type": kind, "x": box["x"] + x * k, "y": box["y"] + y * k, "button": "left",
+                   "buttons": 0 if kind == "mouseReleased" else 1, "timestamp": due}
+            if kind != "mouseMoved":
+                msg["clickCount"] = 1
+            # Not awaited one by one: each dispatch waits for the renderer, and the next event is due.
+            sends.append(asyncio.ensure_future(self.cdp.send("Input.dispatchMouseEvent", msg)))
+        await asyncio.gather(*sends)
+        return base + (events[-1][2] - t0) / 1000.0
+
+
+async def answer(page, demo, i, m):
+    if m["type"] == "guess":
+        yes = m["name"] == demo["concept"]
+        if i % 2 == 0:
+            await page.page.keyboard.press("y" if yes else "n")
+        else:
+            await page.page.click("#yes" if yes else "#no")
+        return "yes" if yes else "no"
+    if m["type"] == "ask_name":
+        await page.page.fill("#name", "")
+        await page.page.type("#name", demo["concept"])
+        await page.page.keyboard.press("Enter")
+        return "name"
+    return None
+
+
+async def run(args):
+    demos = [json.loads(line) for line in open(args.demos)]
+    report = {"demos": [], "origin": None}
+    server, url = start_server(args, resume=False)
+    report["origin"] = origin_checks(url)
+    async with async_playwright() as p:
+        browser = await p.chromium.launch(executable_path=args.chromium, args=CHROMIUM_FLAGS)
+        ctx = await browser.new_context(viewport={"width": 1440, "height": 820})
+        tab = await ctx.new_page()
+        await tab.goto(url)
+        page = Page(tab, await ctx.new_cdp_session(tab))
+        i = 0
+        while i < len(demos):
+            demo = demos[i]
+            rate = 3 if (args.odd_rate and i % 2 == 1) else 1
+            await page.wait_phase("draw")
+            page.seen = await tab.evaluate("window.marionetteMessages.length")
+            await page.draw(events_of(demo["points"], rate))
+            entry = {"id": demo["id"], "rate": rate, "early": [], "answers": [], "settled": None,
+                     "pen_up_to_question_ms": None}
+            killed = False
+            while True:
+                for m in await page.messages():
+                    if m["type"] == "early":
+                        entry["early"].append([m["frames"], m["name"], m.get("margin")])
+                    elif m["type"] == "stroke":
+                        entry["settled"] = m["settled"]
+                    elif m["type"] in ("guess", "ask_name"):
+                        if entry["pen_up_to_question_ms"] is None and not entry.get("resumed"):
+                            # On the page's clock: from its pen-up handler to the question's arrival.
+                            ups = await tab.evaluate("window.marionettePenUps")
+                            if ups:
+                                entry["pen_up_to_question_ms"] = m["received_at"] - ups[-1]
+                        if args.screenshot and i == args.screenshot_at and not entry["answers"]:
+                            await asyncio.sleep(0.4)  # the performance half drawn
+                            await tab.screenshot(path=args.screenshot)
+                        entry["answers"].append(await answer(page, demo, i, m))
+                        if i == args.kill_at and not killed:
+                            killed = True
+                            await asyncio.sleep(0.2)
+                            server.send_signal(signal.SIGKILL)
+                            server.wait()
+                            server, url = start_server(args, resume=True)
+                            await tab.goto(url)
+                            page.seen = 0
+                            entry["resumed"] = True
+                            break
+                    elif m["type"] == "learned":
+                        entry["learned"] = m["name"]
+                    elif m["type"] == "notice":
+                        entry.setdefault("notices", []).append(m["text"])
+                if "learned" in entry:
+                    break
+            report["demos"].append(entry)
+            print(f"demo {i} {demo['id']} ({demo['concept']}): {entry['answers']} -> {entry['learned']}, "
+                  f"{len(entry['early'])} early guesses, settled {entry['settled']}, "
+                  f"question after {entry['pen_up_to_question_ms'] or 0:.0f} ms", flush=True)
+            i += 1
+        await page.wait_phase("draw")
+        await browser.close()
+    server.send_signal(signal.SIGINT)
+    try:
+        server.wait(timeout=20)
+    except subprocess.TimeoutExpired:
+        server.kill()
+    with open(args.out, "w") as f:
+        json.dump(report, f, indent=1)
+    print("all demonstrations taught")
+
+
+def main():
+    a = argparse.ArgumentParser(description=__doc__)
+    a.add_argument("--marionette", required=True)
+    a.add_argument("--port", required=True)
+    a.add_argument("--memory", required=True)
+    a.add_argument("--record")
+    a.add_argument("--demos", required=True)
+    a.add_argument("--out", required=True)
+    a.add_argument("--server-log", required=True)
+    a.add_argument("--seed", type=int, default=1)
+    a.add_argument("--subject", default="browser")
+    a.add_argument("--report-every", type=int, default=4)
+    a.add_argument("--odd-rate", action="store_true")
+    a.add_argument("--kill-at", type=int, default=-1)
+    a.add_argument("--screenshot")
+    a.add_argument("--screenshot-at", type=int, default=-1)
+    a.add_argument("--chromium", default="/usr/bin/chromium")
+    args = a.parse_args()
+    if "MARIONETTE_KEY" not in os.environ:
+        sys.exit("MARIONETTE_KEY must name the device's key file")
+    asyncio.run(run(args))
+
+
+if __name__ == "__main__":
+    main()

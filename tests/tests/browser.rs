@@ -1,0 +1,217 @@
+//! `marionette web` with a person at the page, played by Debian's headless Chromium through the DevTools
+//! protocol (`tests/python/browser_session.py`, Playwright for Python on the system's Chromium): 40 real
+//! demonstrations drawn as pointer events at their recorded times, the oracle's answers, the server killed
+//! mid-session and resumed. Then the recording must be those demonstrations, and `marionette teach` of it
+//! must make the same memory as the page did: one code path, whatever the front end.
+
+use std::path::Path;
+use std::process::Command;
+use std::time::{Duration, Instant};
+
+use marionette_host::data::{jsonl, Demo};
+use marionette_tests::{ok, python, relational, repo_root, start_owned};
+
+const DEMOS: usize = 40;
+const SEED: u64 = 1;
+
+/// 40 demonstrations of the bundled sample, every fifth, in an order that mixes concepts and subjects.
+fn shown() -> Vec<Demo> {
+    let all = jsonl::load(&relational()).unwrap();
+    let every_fifth: Vec<Demo> = all.into_iter().step_by(5).take(DEMOS).collect();
+    assert_eq!(every_fifth.len(), DEMOS);
+    (0..DEMOS)
+        .map(|i| every_fifth[(i * 17) % DEMOS].clone())
+        .collect()
+}
+
+/// Fails (does not skip) when the browser or Playwright is missing, saying how to get them.
+fn require_browser() {
+    assert!(
+        Path::new("/usr/bin/chromium").is_file(),
+        "no /usr/bin/chromium: apt-get install -y chromium (.ci/run does)"
+    );
+    let out = Command::new(python())
+        .args(["-c", "import playwright"])
+        .output();
+    assert!(
+        out.as_ref().is_ok_and(|o| o.status.success()),
+        "Python package playwright is missing for {:?}: run scripts/python-env.sh and set MARIONETTE_PYTHON",
+        python()
+    );
+}
+
+/// Where `p` (position and time) of a recorded stroke lies from `d`'s path at the same time.
+fn off_path(d: &Demo, x: f64, y: f64, t: f64) -> f64 {
+    let pts = &d.points;
+    let t0 = pts[0].t_ms.unwrap();
+    let i = pts
+        .windows(2)
+        .position(|w| w[1].t_ms.unwrap() - t0 >= t)
+        .unwrap_or(pts.len() - 2);
+    let (a, b) = (&pts[i], &pts[i + 1]);
+    let (ta, tb) = (a.t_ms.unwrap() - t0, b.t_ms.unwrap() - t0);
+    let f = if tb > ta {
+        ((t - ta) / (tb - ta)).clamp(0.0, 1.0)
+    } else {
+        1.0
+    };
+    let (px, py) = (a.x + f * (b.x - a.x), a.y + f * (b.y - a.y));
+    ((px - x).powi(2) + (py - y).powi(2)).sqrt()
+}
+
+fn median(mut v: Vec<f64>) -> f64 {
+    v.sort_by(f64::total_cmp);
+    v[v.len() / 2]
+}
+
+#[test]
+fn a_person_at_the_page_teaches_what_teach_of_the_recording_teaches() {
+    require_browser();
+    let started = Instant::now();
+    let sim = start_owned(&[] as &[&str]);
+    let dir = tempfile::tempdir().unwrap();
+    let demos = shown();
+    let shown_path = dir.path().join("shown.jsonl");
+    jsonl::save(&shown_path, &demos).unwrap();
+    let (memory, record, report) = (
+        dir.path().join("web.json"),
+        dir.path().join("web.jsonl"),
+        dir.path().join("report.json"),
+    );
+    let shots = repo_root().join("out/web");
+    std::fs::create_dir_all(&shots).unwrap();
+    let log = dir.path().join("server.log");
+    let mut driver = Command::new(python());
+    driver
+        .arg(repo_root().join("tests/python/browser_session.py"))
+        .arg("--marionette")
+        .arg(sim.marionette().get_program())
+        .arg("--port")
+        .arg(sim.serial())
+        .arg("--memory")
+        .arg(&memory)
+        .arg("--record")
+        .arg(&record)
+        .arg("--demos")
+        .arg(&shown_path)
+        .arg("--out")
+        .arg(&report)
+        .arg("--server-log")
+        .arg(&log)
+        .args(["--seed", &SEED.to_string(), "--odd-rate", "--kill-at", "20"])
+        .args(["--screenshot-at", "14", "--screenshot"])
+        .arg(shots.join("screenshot.png"))
+        .env("MARIONETTE_KEY", &sim.key);
+    let out = run_bounded(driver, Duration::from_secs(900));
+    let server_log = std::fs::read_to_string(&log).unwrap_or_default();
+    assert!(
+        out.status.success(),
+        "the browser session failed ({}):\n{}\n{}\nserver:\n{server_log}",
+        out.status,
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&report).unwrap()).unwrap();
+
+    // A page elsewhere cannot reach the robot through the person's browser.
+    let origin = &report["origin"];
+    assert_eq!(origin["same_origin_page"], 200, "{origin}");
+    assert_eq!(origin["foreign_origin_page"], 403, "{origin}");
+    assert_eq!(origin["foreign_host_page"], 403, "{origin}");
+    assert_eq!(origin["foreign_origin_socket"], 403, "{origin}");
+
+    // Early guesses appeared while each stroke was drawn, once the device held a model.
+    let entries = report["demos"].as_array().unwrap();
+    assert_eq!(entries.len(), DEMOS);
+    for (i, e) in entries.iter().enumerate().skip(1) {
+        assert!(
+            !e["early"].as_array().unwrap().is_empty(),
+            "no early guess while demonstration {i} was drawn: {e}"
+        );
+    }
+    assert!(entries[20]["resumed"].as_bool().unwrap_or(false));
+
+    // The recording holds the demonstrations as drawn: each point within a pixel of the demo's path at
+    // its time, the stroke's end within 20 ms, the concept as the answers made it.
+    let recorded = jsonl::load(&record).unwrap();
+    assert_eq!(recorded.len(), DEMOS, "one line per demonstration");
+    for (r, d) in recorded.iter().zip(&demos) {
+        assert_eq!(r.concept, d.concept, "{}", d.id);
+        assert_eq!(r.subject.as_deref(), Some("browser"));
+        let worst = r
+            .points
+            .iter()
+            .map(|p| off_path(d, p.x, p.y, p.t_ms.unwrap()))
+            .fold(0.0, f64::max);
+        assert!(worst <= 1.0, "{}: a point {worst:.2} px off the path", d.id);
+        let end = |x: &Demo| x.points.last().unwrap().t_ms.unwrap() - x.points[0].t_ms.unwrap();
+        assert!(
+            (end(r) - end(d)).abs() <= 20.0,
+            "{}: lasts {} ms recorded, {} ms drawn",
+            d.id,
+            end(r),
+            end(d)
+        );
+    }
+
+    // The same memory from `teach` of the recording, with the same seed and the oracle's answers.
+    let replayed = dir.path().join("teach.json");
+    ok(
+        sim.marionette()
+            .args(["teach", "--teacher", "oracle", "--timeout-ms", "2000"])
+            .arg("--port")
+            .arg(sim.serial())
+            .arg("--data")
+            .arg(&record)
+            .arg("--memory")
+            .arg(&replayed)
+            .args(["--seed", &SEED.to_string()])
+            .output()
+            .unwrap(),
+        "teach of the recording",
+    );
+    let load = |p: &Path| -> serde_json::Value {
+        serde_json::from_str(&std::fs::read_to_string(p).unwrap()).unwrap()
+    };
+    let (web, teach) = (load(&memory), load(&replayed));
+    for key in ["concepts", "models", "demos_seen"] {
+        assert_eq!(web[key], teach[key], "the memories differ in {key}");
+    }
+    assert_eq!(web, teach, "the memories differ");
+
+    let settled: Vec<f64> = entries
+        .iter()
+        .filter_map(|e| e["settled"].as_f64())
+        .collect();
+    let question: Vec<f64> = entries
+        .iter()
+        .filter_map(|e| e["pen_up_to_question_ms"].as_f64())
+        .collect();
+    eprintln!(
+        "browser session: {DEMOS} demonstrations in {:.0} s; the device's early guess settled at a median {:.0} % of \
+         the stroke ({} strokes); pen-up to the first question: median {:.0} ms",
+        started.elapsed().as_secs_f64(),
+        100.0 * median(settled.clone()),
+        settled.len(),
+        median(question)
+    );
+}
+
+/// Runs `c`, killing it after `limit`.
+fn run_bounded(mut c: Command, limit: Duration) -> std::process::Output {
+    let mut child = c
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .expect("starting the browser driver");
+    let deadline = Instant::now() + limit;
+    while child.try_wait().ok().flatten().is_none() {
+        if Instant::now() > deadline {
+            let _ = child.kill();
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    child.wait_with_output().expect("the driver's output")
+}
