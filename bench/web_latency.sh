@@ -5,12 +5,12 @@
 # (a memory taught from data/dollar1/classes.jsonl first, with the oracle), and how early in a stroke the
 # device's guess settles on its final answer (median fraction of the stroke; the device reports after every
 # frame here). Draws held-out demonstrations of the same file. Prints figures; asserts nothing.
-# Usage: bench/web_latency.sh [TAUGHT_DEMOS] [DRAWN_DEMOS]
+# Usage: bench/web_latency.sh [TAUGHT_DEMOS] [DRAWN_DEMOS] (NO_BUILD=1: use the binaries already in target/release)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 taught=${1:-200}
 drawn=${2:-30}
-cargo build --release -q -p marionette-cli -p marionette-hil-sim
+[ -n "${NO_BUILD:-}" ] || cargo build --release -q -p marionette-cli -p marionette-hil-sim
 py=${MARIONETTE_PYTHON:-$(./scripts/python-env.sh | tail -n 1)}
 m=$PWD/target/release/marionette
 out=$(mktemp -d)
@@ -38,11 +38,11 @@ echo "teaching $taught demonstrations of classes.jsonl through hil-sim..." >&2
 python3 - "$out" <<'PY'
 import json, statistics, sys
 out = sys.argv[1]
-memory = json.load(open(f"{out}/memory.json"))
+memory = json.load(open(f"{out}/memory.json"))["memory"]
 r = json.load(open(f"{out}/report.json"))["demos"]
 lat = sorted(e["pen_up_to_question_ms"] for e in r if e["pen_up_to_question_ms"] is not None)
 settled = [e["settled"] for e in r if e["settled"] is not None]
-print(f"memory before drawing: {len(memory['models'])} models (the device holds at most 64)")
+print(f"memory after drawing: {len(memory['models'])} models (the device holds at most 64)")
 print(f"pen-up to the guess on the page: median {statistics.median(lat):.0f} ms, "
       f"90th percentile {lat[int(0.9 * (len(lat) - 1))]:.0f} ms, worst {lat[-1]:.0f} ms over {len(lat)} strokes (goal <= 150 ms)")
 print(f"the device's guess settles on its final answer at a median {100 * statistics.median(settled):.0f} % "
