@@ -28,8 +28,16 @@ pub trait Link {
 pub trait Flash {
     /// Size in bytes.
     fn capacity(&self) -> usize;
-    /// Sector size: erase granularity in bytes.
+    /// Sector size: erase granularity in bytes. On a flash whose sectors differ in size, the smallest one:
+    /// every slot and key store region starts and ends on a multiple of it.
     fn erase_size(&self) -> usize;
+    /// Size of the sector that starts at `offset`: [`Flash::erase_size`] on a flash of equal sectors. A chip
+    /// whose sectors differ (the STM32F4's 16, 64 and 128 KiB) says here what one erase of a slot's sector
+    /// covers, so that uploads erase a slot one whole sector at a time.
+    fn erase_size_at(&self, offset: usize) -> usize {
+        let _ = offset;
+        self.erase_size()
+    }
     /// The whole flash, memory-mapped.
     fn read(&self) -> &[u8];
     /// Erases the sectors covering `offset..offset + len` (both multiples of [`Flash::erase_size`]).

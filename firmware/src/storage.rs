@@ -319,7 +319,7 @@ impl TableSlots {
         if stall == 0 {
             flash.erase(s.base, s.size).map_err(flash_error)?;
         } else {
-            let sector = flash.erase_size().max(1);
+            let sector = flash.erase_size_at(s.base).max(1);
             let needed = (SLOT_HEADER + len as usize).div_ceil(sector) * sector;
             let done = match self.erased {
                 Some((i, n)) if i == slot => n,
@@ -359,8 +359,8 @@ impl TableSlots {
         let Some((slot, done)) = self.erase_due.take() else {
             return Ok(());
         };
-        let sector = flash.erase_size().max(1);
         let s = self.slots[slot];
+        let sector = flash.erase_size_at(s.base).max(1);
         if let Err(e) = flash.erase(s.base + done, sector.min(s.size - done)) {
             self.erased = None;
             self.erase_failed = true;

@@ -80,8 +80,9 @@ for part, args, size, addr in (("vectors", ["-j", ".vector_table"], vectors, 0x0
     subprocess.run(["llvm-objcopy", "-O", "binary", *args, elf, path], check=True)
     got = len(open(path, "rb").read())
     print(f"DFU image {part}: {path}, {got} bytes, for {addr:#010x}")
-    if got != size:
-        failed.append(f"{path} is {got} bytes, not {size}")
+    # objcopy keeps the alignment padding between sections (at most 7 bytes before each of two).
+    if not size <= got <= size + 16:
+        failed.append(f"{path} is {got} bytes, not {size} (plus alignment padding)")
 if failed:
     print("footprint.sh: " + "; ".join(failed), file=sys.stderr)
     sys.exit(1)

@@ -9,7 +9,7 @@
 //! | sectors | address | size | holds |
 //! |---|---|---|---|
 //! | 0 | 0x0800_0000 | 16 KiB | the vector table (the core boots from it) |
-//! | 1–2 | 0x0800_4000 | 2 × 16 KiB | the device key store: two erase units (the authentication issue) |
+//! | 1–2 | 0x0800_4000 | 2 × 16 KiB | the device key store (the key and its counter lease): two erase units |
 //! | 3 | 0x0800_C000 | 16 KiB | free |
 //! | 4–5 | 0x0801_0000 | 192 KiB | the image's code, constants and `.data` initialisers |
 //! | 6–7 | 0x0804_0000 | 256 KiB | model table slot A |
@@ -17,11 +17,11 @@
 //! | 10 | 0x080C_0000 | 128 KiB | motor table slot A |
 //! | 11 | 0x080E_0000 | 128 KiB | motor table slot B |
 //!
-//! The code can never erase itself: the flash driver's table region starts at sector 6 and it turns offsets
-//! inside that region into sector numbers (6 + offset / 128 KiB, offsets checked against the region's
-//! length), so no erase or program reaches sectors 0–5; the linker puts the vector table alone in sector 0
-//! and the code from sector 4 on (`_stext`), and refuses an image that outgrows sectors 4–5 ("region FLASH
-//! overflowed") instead of letting code spill into the slots.
+//! The code can never erase itself: the flash driver erases and programs only the sectors
+//! [`writable_sector`] names (1–2, the key store, and 6–11, the table slots), checking every sector a
+//! range touches before it starts, so no erase or program reaches sectors 0 and 3–5; the linker puts the
+//! vector table alone in sector 0 and the code from sector 4 on (`_stext`), and refuses an image that
+//! outgrows sectors 4–5 ("region FLASH overflowed") instead of letting code spill into the slots.
 //!
 //! RAM: 112 + 16 KiB of SRAM at 0x2000_0000 (one contiguous 128 KiB block; DMA reaches it) and 64 KiB of
 //! core-coupled memory (CCM) at 0x1000_0000 (data only: no code, no DMA). QEMU's `netduinoplus2` maps 192
@@ -72,17 +72,44 @@ pub const CCM_BASE: u32 = 0x1000_0000;
 pub const CCM_LEN: u32 = 64 * 1024;
 
 /// The RAM-backed store used when the flash controller does not answer (QEMU): sector size.
-pub const VOLATILE_SECTOR: u32 = 4 * 1024;
+pub const VOLATILE_SECTOR: u32 = 1024;
 /// Its model slots.
 pub const VOLATILE_MODEL_SLOT: u32 = 40 * 1024;
 /// Its motor slots.
-pub const VOLATILE_MOTOR_SLOT: u32 = 4 * 1024;
+pub const VOLATILE_MOTOR_SLOT: u32 = 3 * 1024;
+/// Its key store regions (16 records each).
+pub const VOLATILE_KEY_REGION: u32 = 1024;
 /// Its size: two of each.
-pub const VOLATILE_LEN: u32 = 2 * (VOLATILE_MODEL_SLOT + VOLATILE_MOTOR_SLOT);
+pub const VOLATILE_LEN: u32 = 2 * (VOLATILE_MODEL_SLOT + VOLATILE_MOTOR_SLOT + VOLATILE_KEY_REGION);
 
 /// Sector number of an address in the 128 KiB sectors (5–11).
 pub const fn big_sector_of(addr: u32) -> u32 {
     FIRST_BIG_SECTOR + (addr - BIG_SECTORS_BASE) / BIG_SECTOR
+}
+
+/// The sector holding `addr`: its number, first address and size; `None` outside the flash.
+pub const fn sector_of(addr: u32) -> Option<(u32, u32, u32)> {
+    if addr < FLASH_BASE || addr >= FLASH_END {
+        None
+    } else if addr < FLASH_BASE + 4 * SMALL_SECTOR {
+        let n = (addr - FLASH_BASE) / SMALL_SECTOR;
+        Some((n, FLASH_BASE + n * SMALL_SECTOR, SMALL_SECTOR))
+    } else if addr < BIG_SECTORS_BASE {
+        Some((4, FLASH_BASE + 4 * SMALL_SECTOR, 64 * 1024))
+    } else {
+        let n = big_sector_of(addr);
+        Some((
+            n,
+            BIG_SECTORS_BASE + (n - FIRST_BIG_SECTOR) * BIG_SECTOR,
+            BIG_SECTOR,
+        ))
+    }
+}
+
+/// True for the sectors the flash driver may erase and program: the key store's (1–2) and the table
+/// slots' (6–11). Never the vector table's (0), the free one (3) or the code's (4–5).
+pub const fn writable_sector(n: u32) -> bool {
+    matches!(n, 1 | 2 | 6..=11)
 }
 
 // The rules, checked when this file is compiled (by build.rs and by the image).
@@ -113,5 +140,27 @@ const _: () = {
     assert!(
         VOLATILE_MODEL_SLOT.is_multiple_of(VOLATILE_SECTOR)
             && VOLATILE_MOTOR_SLOT.is_multiple_of(VOLATILE_SECTOR)
+            && VOLATILE_KEY_REGION.is_multiple_of(VOLATILE_SECTOR)
     );
+    // The key store is sectors 1 and 2, exactly; the slots are sectors 6–11; the code's are not writable.
+    assert!(matches!(
+        sector_of(KEY_BASE),
+        Some((1, KEY_BASE, KEY_REGION))
+    ));
+    assert!(matches!(
+        sector_of(KEY_BASE + KEY_REGION),
+        Some((2, _, KEY_REGION))
+    ));
+    assert!(matches!(
+        sector_of(TABLES_BASE),
+        Some((6, TABLES_BASE, BIG_SECTOR))
+    ));
+    assert!(matches!(
+        sector_of(FLASH_END - 1),
+        Some((11, _, BIG_SECTOR))
+    ));
+    assert!(
+        !writable_sector(0) && !writable_sector(3) && !writable_sector(4) && !writable_sector(5)
+    );
+    assert!(matches!(sector_of(CODE_BASE), Some((4, CODE_BASE, _))));
 };

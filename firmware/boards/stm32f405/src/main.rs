@@ -5,9 +5,10 @@
 //!
 //! Boot order: peripheral clocks; servo pins to their safe state (inputs pulled down: no pulses); the
 //! watchdog; the provisioning input; the clock tree (bounded waits, HSI fallback); the microsecond timer;
-//! the servo timers (no pulse yet); the table store (chip flash, or RAM when the flash controller does
-//! not answer); the `Device`, whose player puts the rest pulses into the compare registers; only then the
-//! servo pins to the timers; USART3; CAN2 when it answers. Then the loop: feed the watchdog, hand a few
+//! the servo timers (no pulse yet); the table and key store (chip flash, or RAM when the flash controller
+//! does not answer); the `Device`, whose player puts the rest pulses into the compare registers, in its
+//! provisioning state when the input was held; only then the servo pins to the timers; USART3; CAN2 when it
+//! answers. Then the loop: feed the watchdog, hand a few
 //! received bytes to the serial port, run the player, serve CAN, send queued bytes, and run a flash erase
 //! that a `Busy` reply promised once that reply is out.
 #![no_std]
@@ -109,6 +110,9 @@ fn boot() -> (
         Device::new(store, servos, micros, layout, PlayerConfig::DEFAULT)
             .unwrap_or_else(|_| safe_reset()),
     );
+    // A person held the provisioning input (or QEMU, whose GPIO reads 0): the device takes a key, and
+    // unsigned changes until it has one. Otherwise only changes signed with the stored key.
+    device.set_provisioning(provisioning);
     // The player has put its rest pulses into the compare registers: the servos may see pulses now.
     gpio::servo_outputs_on();
     gpio::serial_pins();

@@ -1,29 +1,32 @@
-//! Where the table slots live: the chip's own flash (sectors 6–11, see `layout.rs`) when its flash
-//! controller answers at boot, else a RAM-backed store with the same NOR rules (the firmware's
-//! `FakeNor`), which `info` reports as volatile: tables are then lost at reset. QEMU's `netduinoplus2`
-//! has no flash controller (its flash is a ROM), so the same image runs there on the volatile store.
+//! Where the table slots and the key store live: the chip's own flash (sectors 6–11 for the slots, 1–2
+//! for the key store, see `layout.rs`) when its flash controller answers at boot, else a RAM-backed store
+//! with the same NOR rules (the firmware's `FakeNor`), which `info` reports as volatile: tables and the key
+//! are then lost at reset. QEMU's `netduinoplus2` has no flash controller (its flash is a ROM), so the same
+//! image runs there on the volatile store.
 //!
 //! Detection: out of reset the flash controller's `CR` register reads with `LOCK` set (0x8000_0000),
 //! the key sequence clears it, and setting it again locks it. A controller that does not behave so
 //! (QEMU's reads 0) is not used.
 //!
 //! Erasing a 128 KiB sector stalls every flash read for 1–2 s (up to 2 s at 32-bit parallelism, the
-//! datasheet's maximum), and the code runs from flash. The erase therefore runs in a loop that lives in
-//! RAM ([`erase_sector_in_ram`]) with interrupts masked, feeding the watchdog and moving received bytes
-//! into the serial ring meanwhile; and the device erases only when told to by its own `Busy` reply, so
-//! the host waits instead of timing out (see the README's "Uploads and the erase stall").
+//! datasheet's maximum; a 16 KiB key sector up to 0.5 s), and the code runs from flash. The erase therefore
+//! runs in a loop that lives in RAM ([`erase_sector_in_ram`]) with interrupts masked, feeding the watchdog
+//! and moving received bytes into the serial ring meanwhile; and the device erases a table sector only when
+//! told to by its own `Busy` reply, so the host waits instead of timing out (see the README's "Uploads and
+//! the erase stall").
 
 use core::mem::MaybeUninit;
 use core::sync::atomic::{AtomicBool, Ordering};
 
 use marionette_firmware::fake_flash::FakeNor;
-use marionette_firmware::{Flash, FlashError, StorageLayout};
+use marionette_firmware::{Flash, FlashError, Slot, StorageLayout};
 use marionette_protocol::StorageKind;
 use stm32f4::stm32f405::FLASH;
 
 use crate::layout::{
-    big_sector_of, BIG_SECTOR, MODEL_SLOT, MOTOR_SLOT, TABLES_BASE, TABLES_LEN, VOLATILE_LEN,
-    VOLATILE_MODEL_SLOT, VOLATILE_MOTOR_SLOT, VOLATILE_SECTOR,
+    sector_of, writable_sector, FLASH_BASE, FLASH_END, KEY_BASE, KEY_REGION, MODEL_SLOT,
+    MOTOR_SLOT, SMALL_SECTOR, TABLES_BASE, VOLATILE_KEY_REGION, VOLATILE_LEN, VOLATILE_MODEL_SLOT,
+    VOLATILE_MOTOR_SLOT, VOLATILE_SECTOR,
 };
 
 /// Worst-case stall of one 128 KiB sector erase at 32-bit parallelism (STM32F405 datasheet, t_ERASE128KB).
@@ -44,9 +47,9 @@ const CR_PSIZE_X32: u32 = 0b10 << 8;
 const CR_STRT: u32 = 1 << 16;
 const CR_LOCK: u32 = 1 << 31;
 
-/// The table slots' storage.
+/// The table slots' and the key store's storage.
 pub enum Store {
-    /// Sectors 6–11 of the chip's flash.
+    /// The chip's flash: the slots in sectors 6–11, the key store in sectors 1–2.
     Chip(ChipFlash),
     /// RAM with NOR rules, because the flash controller did not answer.
     Volatile(FakeNor<'static>),
@@ -61,12 +64,31 @@ impl Store {
         }
     }
 
-    /// The slot layout this store holds.
+    /// The slot and key store layout this store holds.
     pub fn layout(&self) -> StorageLayout {
         match self {
-            Store::Chip(_) => StorageLayout::packed(MODEL_SLOT as usize, MOTOR_SLOT as usize),
+            Store::Chip(_) => {
+                // Offsets from the flash's first byte, as `ChipFlash::read` maps it.
+                let at = |addr: u32, size: u32| Slot {
+                    base: (addr - FLASH_BASE) as usize,
+                    size: size as usize,
+                };
+                let motor = TABLES_BASE + 2 * MODEL_SLOT;
+                StorageLayout {
+                    models: [
+                        at(TABLES_BASE, MODEL_SLOT),
+                        at(TABLES_BASE + MODEL_SLOT, MODEL_SLOT),
+                    ],
+                    motor: [at(motor, MOTOR_SLOT), at(motor + MOTOR_SLOT, MOTOR_SLOT)],
+                    keys: Some([
+                        at(KEY_BASE, KEY_REGION),
+                        at(KEY_BASE + KEY_REGION, KEY_REGION),
+                    ]),
+                }
+            }
             Store::Volatile(_) => {
                 StorageLayout::packed(VOLATILE_MODEL_SLOT as usize, VOLATILE_MOTOR_SLOT as usize)
+                    .with_keys(VOLATILE_KEY_REGION as usize)
             }
         }
     }
@@ -91,6 +113,12 @@ impl Flash for Store {
         match self {
             Store::Chip(f) => f.erase_size(),
             Store::Volatile(f) => f.erase_size(),
+        }
+    }
+    fn erase_size_at(&self, offset: usize) -> usize {
+        match self {
+            Store::Chip(f) => f.erase_size_at(offset),
+            Store::Volatile(f) => f.erase_size_at(offset),
         }
     }
     fn read(&self) -> &[u8] {
@@ -139,7 +167,8 @@ fn volatile_store() -> FakeNor<'static> {
     FakeNor::new(mem, VOLATILE_SECTOR as usize)
 }
 
-/// Sectors 6–11 of the chip's flash, memory-mapped at [`TABLES_BASE`].
+/// The chip's flash, memory-mapped from [`FLASH_BASE`] (offset 0 is sector 0): all of it reads, only the
+/// key store's and the slots' sectors ([`writable_sector`]) erase and program.
 pub struct ChipFlash {
     flash: FLASH,
 }
@@ -187,11 +216,22 @@ impl ChipFlash {
         self.flash.acr().modify(|_, w| w.dcen().set_bit());
     }
 
-    fn check(offset: usize, len: usize) -> Result<(), FlashError> {
-        match offset.checked_add(len) {
-            Some(end) if end <= TABLES_LEN as usize => Ok(()),
-            _ => Err(FlashError::OutOfBounds { offset, len }),
+    /// Checks that `offset..offset + len` lies in writable sectors only; returns its first address.
+    fn check(offset: usize, len: usize) -> Result<u32, FlashError> {
+        let out = FlashError::OutOfBounds { offset, len };
+        let end = offset
+            .checked_add(len)
+            .filter(|&e| e <= (FLASH_END - FLASH_BASE) as usize)
+            .ok_or(out)?;
+        let (start, end) = (FLASH_BASE + offset as u32, FLASH_BASE + end as u32);
+        let mut at = start;
+        while at < end {
+            match sector_of(at) {
+                Some((n, first, size)) if writable_sector(n) => at = first + size,
+                _ => return Err(out),
+            }
         }
+        Ok(start)
     }
 }
 
@@ -220,28 +260,47 @@ fn erase_sector_in_ram(snb: u32) -> u32 {
 
 impl Flash for ChipFlash {
     fn capacity(&self) -> usize {
-        TABLES_LEN as usize
+        (FLASH_END - FLASH_BASE) as usize
     }
 
+    /// The small sectors' 16 KiB: every slot and key region is aligned to it (and `layout.rs` puts each
+    /// on whole sectors).
     fn erase_size(&self) -> usize {
-        BIG_SECTOR as usize
+        SMALL_SECTOR as usize
+    }
+
+    fn erase_size_at(&self, offset: usize) -> usize {
+        sector_of(FLASH_BASE.saturating_add(offset as u32))
+            .map_or(SMALL_SECTOR, |(_, _, size)| size) as usize
     }
 
     fn read(&self) -> &[u8] {
-        // Safety: sectors 6–11 are always mapped and read-only to the CPU; they change only through
-        // `erase` and `program`, which take `&mut self`, so no slice handed out here is live meanwhile.
-        unsafe { core::slice::from_raw_parts(TABLES_BASE as *const u8, TABLES_LEN as usize) }
+        // Safety: the whole flash is always mapped and read-only to the CPU; the writable sectors change
+        // only through `erase` and `program`, which take `&mut self`, so no slice handed out here is live
+        // meanwhile.
+        unsafe {
+            core::slice::from_raw_parts(FLASH_BASE as *const u8, (FLASH_END - FLASH_BASE) as usize)
+        }
     }
 
     fn erase(&mut self, offset: usize, len: usize) -> Result<(), FlashError> {
-        Self::check(offset, len)?;
-        if !offset.is_multiple_of(BIG_SECTOR as usize) || !len.is_multiple_of(BIG_SECTOR as usize) {
-            return Err(FlashError::Unaligned { offset });
+        let start = Self::check(offset, len)?;
+        let end = start + len as u32;
+        // Whole sectors only: the range starts and ends on sector boundaries.
+        let mut at = start;
+        while at < end {
+            match sector_of(at) {
+                Some((_, first, size)) if first == at && at + size <= end => at += size,
+                _ => return Err(FlashError::Unaligned { offset }),
+            }
         }
         let mut result = Ok(());
-        for start in (offset..offset + len).step_by(BIG_SECTOR as usize) {
-            // Sectors 6..=11 only: `start` is inside the table region (checked above).
-            let snb = big_sector_of(TABLES_BASE + start as u32);
+        let mut at = start;
+        while at < end {
+            let Some((snb, _, size)) = sector_of(at) else {
+                break;
+            };
+            // A writable sector (checked above): 1, 2 or 6..=11.
             self.wait_idle();
             self.unlock();
             let sr = cortex_m::interrupt::free(|_| erase_sector_in_ram(snb));
@@ -250,13 +309,14 @@ impl Flash for ChipFlash {
                 result = Err(FlashError::Device);
                 break;
             }
+            at += size;
         }
         self.flush_data_cache();
         result
     }
 
     fn program(&mut self, offset: usize, data: &[u8]) -> Result<(), FlashError> {
-        Self::check(offset, data.len())?;
+        let start = Self::check(offset, data.len())?;
         if !offset.is_multiple_of(4) {
             return Err(FlashError::Unaligned { offset });
         }
@@ -279,9 +339,9 @@ impl Flash for ChipFlash {
             // A last, short word is padded with erased bytes (programming 0xFF changes nothing).
             let mut word = [0xFF; 4];
             word[..chunk.len()].copy_from_slice(chunk);
-            let addr = (TABLES_BASE as usize + offset + 4 * i) as *mut u32;
-            // Safety: `addr` is a word-aligned address inside sectors 6–11 (checked above), erased, and
-            // the controller is in programming mode.
+            let addr = (start as usize + 4 * i) as *mut u32;
+            // Safety: `addr` is a word-aligned address inside a writable sector (checked above), erased,
+            // and the controller is in programming mode.
             unsafe { core::ptr::write_volatile(addr, u32::from_le_bytes(word)) };
             if self.wait_idle() & SR_ERRORS != 0 {
                 result = Err(FlashError::Device);

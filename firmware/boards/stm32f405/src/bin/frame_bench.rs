@@ -4,13 +4,18 @@
 //! virtual time) and semihosting (`bench.sh`); TIM2 counts virtual time, calibrated on a loop of known
 //! length. Prints the mean and the worst frame of a dense table (the scorer's scaled fast path) and of a
 //! left-to-right one (exact zeros: the log-domain path), and the worst converted at 168 MHz, one
-//! instruction a cycle. Not the image: a measurement.
+//! instruction a cycle. Then what authentication costs here: checking the tag of a signed 4-D feature frame
+//! (the HMAC of its signed bytes) and of the whole largest table (HMAC-SHA256 over its 198 KB, read from the
+//! table sectors, as the device checks a table's trailer at activation). Not the image: a measurement.
 #![no_std]
 #![no_main]
 
 use cortex_m_rt::entry;
 use cortex_m_semihosting::{debug, hprintln};
+use marionette_firmware::protocol::auth::{Authenticator, Key};
+use marionette_firmware::protocol::signed::{encode_signed_request, open_request};
 use marionette_firmware::protocol::table::ModelTable;
+use marionette_firmware::protocol::{FeatureFrame, Request, MAX_PACKET};
 use marionette_firmware::Scorer;
 use stm32f4::stm32f405 as pac;
 
@@ -78,6 +83,25 @@ fn measure(scorer: &mut Scorer, table: &ModelTable<'_>, per_tick: f32) -> (u32, 
     ((total / FRAMES as u64) as u32, worst)
 }
 
+/// (signed 4-D frame, whole table) instructions to check a tag; `None` when a tag does not verify.
+fn tag_costs(table: &[u8], per_tick: f32) -> Option<(u32, u32)> {
+    let auth = Authenticator::new(&Key::from_bytes([0x42; 32]));
+    let frame = Request::Frame(FeatureFrame {
+        values: heapless::Vec::from_slice(&[0.25, -1.5, 3.0, 0.125]).ok()?,
+    });
+    let mut packet = [0u8; MAX_PACKET];
+    let (n, _) = encode_signed_request(9, &frame, 1 << 40, &auth, &mut packet).ok()?;
+    let signature = open_request(&packet[..n]).ok()?.signature?;
+    let start = ticks();
+    let frame_ok = signature.verify(&auth);
+    let frame_cost = (ticks().wrapping_sub(start) as f32 * per_tick) as u32;
+    let tag = auth.table_tag(table);
+    let start = ticks();
+    let table_ok = auth.verify_table(table, &tag);
+    let table_cost = (ticks().wrapping_sub(start) as f32 * per_tick) as u32;
+    (frame_ok && table_ok).then_some((frame_cost, table_cost))
+}
+
 #[entry]
 fn main() -> ! {
     let Some(dp) = pac::Peripherals::take() else {
@@ -123,6 +147,21 @@ fn main() -> ! {
     hprintln!(
         "worst frame at 168 MHz, one instruction a cycle: {} us",
         worst / 168
+    );
+    let Some((frame_tag, table_tag)) = tag_costs(&DENSE.0, per_tick) else {
+        hprintln!("frame-bench: a tag does not verify");
+        exit(debug::EXIT_FAILURE)
+    };
+    hprintln!("frame_tag_instructions: {}", frame_tag);
+    hprintln!(
+        "table_tag_instructions: {} ({} bytes)",
+        table_tag,
+        DENSE_LEN
+    );
+    hprintln!(
+        "tags at 168 MHz, one instruction a cycle: frame {} us, table {} ms",
+        frame_tag / 168,
+        table_tag / 168_000
     );
     exit(debug::EXIT_SUCCESS)
 }
