@@ -3,7 +3,9 @@
 //! board, its capacities and its fallbacks; one fold of the relational sample taught and recalled through
 //! it gives the recall `hil-sim` gives; a motor program pushed and played sets TIM3/TIM4's compare registers
 //! (read from outside through QEMU's monitor, QMP `xp`) to the pulses the player computes, within limits
-//! and slew; `stop` holds them; a silent link walks them to rest.
+//! and slew; `stop` holds them; a silent link walks them to rest. The board boots provisionable under QEMU
+//! (its provisioning input reads low): the test gives it a key first, as its owner would, and signs every
+//! command after that.
 //!
 //! Ignored by default: it takes about 6 minutes, most of them the taught fold's table uploads through QEMU's
 //! emulated USART (about 16 KB/s). `.ci/run` runs it with `--ignored` after building the image. Without
@@ -15,13 +17,16 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::time::{Duration, Instant};
 
-use marionette_link::{ClientConfig, EmulatorProcess, READY_TIMEOUT};
+use marionette_link::{ClientConfig, EmulatorProcess, Signer, READY_TIMEOUT};
 use marionette_protocol::table::{motor_table, ProgramSpec};
 use marionette_protocol::{TableKind, CHANNELS};
 use marionette_tests::{
-    chain, marionette, ok, recall, recall_json, recall_json_of, repo_root, split, start_owned,
-    teach,
+    chain, marionette, ok, recall, recall_json_of, repo_root, split, start_owned, teach,
+    teach_with_timeout,
 };
+
+/// Reply timeout for the commands sent to the emulated board (see where `teach` runs).
+const BOARD_TIMEOUT_MS: u32 = 10_000;
 
 /// TIM3's CCR1..CCR4 (servos 0–3) and TIM4's (servos 4–7).
 const CCR: [u32; 2] = [0x4000_0434, 0x4000_0834];
@@ -199,7 +204,7 @@ fn clamped(goal: [u32; CHANNELS]) -> [u32; CHANNELS] {
     goal.map(|g| g.clamp(MIN_US, MAX_US))
 }
 
-fn motor_checks(serial: &str, qmp_path: &Path) {
+fn motor_checks(serial: &str, key: &Path, qmp_path: &Path) {
     // Program 1 spreads the channels over the range, one beyond the upper limit (clamped to 2000 µs);
     // program 2 sends every channel to 1900 µs. Constant keyframes: each frame is a slew step toward
     // them, whatever the frame's phase, so every register value is predictable exactly.
@@ -222,7 +227,8 @@ fn motor_checks(serial: &str, qmp_path: &Path) {
         timeout: Duration::from_millis(2000),
         ..ClientConfig::default()
     };
-    let mut client = marionette_link::open(serial, false, cfg)
+    let signer = Signer::from_key_file(key).unwrap_or_else(|e| panic!("{}", chain(&e)));
+    let mut client = marionette_link::open_with(serial, false, cfg, Some(signer))
         .unwrap_or_else(|e| panic!("connecting to the board: {}", chain(&e)));
     client
         .upload(TableKind::Motor, &table)
@@ -353,7 +359,7 @@ fn the_board_image_under_qemu_is_taught_recalls_like_hil_sim_and_drives_its_serv
 
     let info = ok(
         marionette()
-            .args(["info", "--timeout-ms", "2000", "--port", &serial])
+            .args(["info", "--timeout-ms", "10000", "--port", &serial])
             .output()
             .unwrap(),
         "info",
@@ -362,7 +368,7 @@ fn the_board_image_under_qemu_is_taught_recalls_like_hil_sim_and_drives_its_serv
     eprintln!("{info}");
     for line in [
         "board: pyboard v1.1 (STM32F405RG)",
-        "capacities: 64 models of up to 16 states in 4 dimensions, 8 servo channels, 64 motor programs, model table 40928 B, motor table 4064 B, packets 1024 B",
+        "capacities: 64 models of up to 16 states in 4 dimensions, 8 servo channels, 64 motor programs, model table 40928 B, motor table 3040 B, packets 1024 B",
         "clock: internal oscillator, 16 MHz (the crystal and the PLL did not start)",
         "storage: volatile RAM (tables are lost at reset: the flash did not answer)",
         "CAN: none (no controller answered)",
@@ -371,25 +377,59 @@ fn the_board_image_under_qemu_is_taught_recalls_like_hil_sim_and_drives_its_serv
         assert!(info.lines().any(|l| l == line), "info lacks {line:?}:\n{info}");
     }
 
-    // One fold taught and recalled through the board, then through hil-sim: the same recall.
+    // The owner's key, given to the board in its provisioning state (which the key ends).
     let dir = tempfile::tempdir().unwrap();
+    let key = dir.path().join("board.key");
+    ok(
+        marionette()
+            .arg("keygen")
+            .arg("--out")
+            .arg(&key)
+            .output()
+            .unwrap(),
+        "marionette keygen",
+    );
+    ok(
+        marionette()
+            .args(["provision", "--port", &serial])
+            .args(["--timeout-ms", &BOARD_TIMEOUT_MS.to_string()])
+            .arg("--key")
+            .arg(&key)
+            .output()
+            .unwrap(),
+        "marionette provision of the board",
+    );
+
+    // One fold taught and recalled through the board, then through hil-sim: the same recall.
     let fold = 0;
     let (train, test) = split(dir.path(), fold);
     let started = Instant::now();
+    // QEMU delivers the emulated USART's bytes one per guest read, at the pace its I/O thread is scheduled:
+    // on a loaded machine a reply can take seconds, never lost (the pty is flow-controlled). Long reply
+    // timeouts cost nothing there and keep a starved emulator from being taken for a lost device.
     ok(
-        teach(
+        teach_with_timeout(
             &serial,
             false,
             &train,
             &dir.path().join("board.json"),
             fold,
+            BOARD_TIMEOUT_MS,
             &[],
         )
+        .env("MARIONETTE_KEY", &key)
         .output()
         .unwrap(),
         "teach through the board under QEMU",
     );
-    let on_board = recall_json(&serial, false, &test);
+    let mut on_board = marionette();
+    on_board
+        .args(["recall", "--json", "--port", &serial])
+        .args(["--timeout-ms", &BOARD_TIMEOUT_MS.to_string()])
+        .arg("--data")
+        .arg(&test)
+        .env("MARIONETTE_KEY", &key);
+    let on_board = recall_json_of(on_board);
     let board_time = started.elapsed();
     // hil-sim as its owner runs it: provisioned, every request signed.
     let sim = start_owned(&[] as &[&str]);
@@ -425,5 +465,5 @@ fn the_board_image_under_qemu_is_taught_recalls_like_hil_sim_and_drives_its_serv
     assert_eq!(on_board["accuracy"], on_sim["accuracy"]);
     assert!(on_board["accuracy"].as_f64().unwrap() >= 0.9);
 
-    motor_checks(&serial, &qmp);
+    motor_checks(&serial, &key, &qmp);
 }
