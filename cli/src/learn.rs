@@ -5,7 +5,7 @@ use clap::{Args, ValueEnum};
 
 use marionette_host::data::FeatureConfig;
 use marionette_host::hmm::{HmmConfig, Init, Topology};
-use marionette_host::learner::{LearnerConfig, LlMin, Rules};
+use marionette_host::learner::{ExemplarHmm, LearnerConfig, LlMin, Rules};
 
 #[derive(Clone, Copy, ValueEnum)]
 enum TopologyArg {
@@ -23,6 +23,8 @@ enum InitArg {
 enum RulesArg {
     /// The paper's rules, exactly (its Tables 1-3).
     Paper,
+    /// Recall and guesses by every concept's best model, prototypes and exemplars alike (host/README.md).
+    AllModels,
 }
 
 #[derive(Clone, Copy, ValueEnum)]
@@ -35,8 +37,21 @@ enum LlMinArg {
 #[derive(Args, Clone)]
 pub struct LearnArgs {
     /// The learner's rules.
-    #[arg(long, value_enum, default_value_t = RulesArg::Paper)]
+    #[arg(long, value_enum, default_value_t = RulesArg::AllModels)]
     rules: RulesArg,
+    /// HMM states of an exemplar (one demo); default: --states.
+    #[arg(long)]
+    exemplar_states: Option<usize>,
+    /// Covariance floor of an exemplar; default 1.0 with all-models, --cov-floor with the paper's rules.
+    #[arg(long)]
+    exemplar_cov_floor: Option<f64>,
+    /// Strength of an exemplar's covariance prior, in frames; default 3 with all-models, 1 with the paper's.
+    #[arg(long)]
+    exemplar_cov_prior: Option<f64>,
+    /// The most models memory holds (0: unbounded); default 64 (the device's table) with all-models,
+    /// unbounded with the paper's rules.
+    #[arg(long)]
+    max_models: Option<usize>,
     /// HMM states per exemplar and prototype.
     #[arg(long, default_value_t = 10)]
     states: usize,
@@ -97,10 +112,41 @@ impl LearnArgs {
             max_iter: self.max_iter,
             ..HmmConfig::default()
         };
-        let learner = LearnerConfig {
-            rules: match self.rules {
-                RulesArg::Paper => Rules::Paper,
+        let base = match self.rules {
+            RulesArg::Paper => LearnerConfig::paper(),
+            RulesArg::AllModels => LearnerConfig {
+                rules: Rules::AllModels,
+                ..LearnerConfig::default()
             },
+        };
+        // The rules' exemplar parameters, unless told otherwise.
+        let exemplar = ExemplarHmm {
+            n_states: self.exemplar_states.or(base.exemplar.n_states),
+            cov_floor: self.exemplar_cov_floor.or(base.exemplar.cov_floor),
+            cov_prior_frames: self.exemplar_cov_prior.or(base.exemplar.cov_prior_frames),
+        };
+        anyhow::ensure!(
+            exemplar.n_states.is_none_or(|n| n >= 1),
+            "--exemplar-states must be at least 1"
+        );
+        for (v, name) in [
+            (exemplar.cov_floor, "--exemplar-cov-floor"),
+            (exemplar.cov_prior_frames, "--exemplar-cov-prior"),
+        ] {
+            anyhow::ensure!(
+                v.is_none_or(|v| v > 0.0 && v.is_finite()),
+                "{name} must be positive and finite"
+            );
+        }
+        let max_models = match self.max_models {
+            Some(0) => None,
+            Some(n) => Some(n),
+            None => base.max_models,
+        };
+        let learner = LearnerConfig {
+            rules: base.rules,
+            exemplar,
+            max_models,
             hmm,
             k_cutoff: self.k_cutoff,
             num_th: self.num_th,
@@ -109,7 +155,7 @@ impl LearnArgs {
                 LlMinArg::PerFrame => LlMin::PerFrame,
             },
             distance_samples: self.distance_samples,
-            ..LearnerConfig::default()
+            min_exemplars_per_cluster: base.min_exemplars_per_cluster,
         };
         Ok((learner, features))
     }

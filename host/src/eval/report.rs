@@ -222,8 +222,12 @@ impl Report {
         let _ = writeln!(
             s,
             "{} demos, {}-fold cross-validation, seed {}; learning with the oracle teacher in a seeded random order, \
-             recall on the test fold without it. {:.1} s.\n",
-            self.demos, self.folds, self.seed, self.elapsed_seconds
+             recall on the test fold without it. Learner rules: `{}`. {:.1} s.\n",
+            self.demos,
+            self.folds,
+            self.seed,
+            self.learner.rules.name(),
+            self.elapsed_seconds
         );
         let _ = writeln!(s, "## Table 1: LTM prototypes per concept\n");
         let labels = &self.confusion.labels;

@@ -2,10 +2,12 @@
 
 use std::collections::HashSet;
 
+use super::capacity::fit_capacity;
 use super::consolidate::try_clustering;
 use super::ids::{ConceptId, ModelId};
 use super::memory::{Concept, Memory, Model, ModelKind};
-use super::{Judgment, LearnerConfig, Teacher};
+use super::rank::{rank_concepts, ConceptScore};
+use super::{Judgment, LearnerConfig, Rules, Teacher};
 use crate::hmm::{HmmError, Sequence};
 
 /// What the learner did with a demonstration.
@@ -43,6 +45,8 @@ pub struct Recognition {
     pub model: ModelId,
     /// Its log-likelihood.
     pub log_likelihood: f64,
+    /// Its score minus the runner-up concept's (infinite when no other concept was ranked).
+    pub margin: f64,
 }
 
 /// The learner: a memory and the rules that change it.
@@ -92,6 +96,25 @@ impl Learner {
         scores: &[(ModelId, f64)],
         teacher: &mut dyn Teacher,
     ) -> Result<Outcome, HmmError> {
+        let mut outcome = match self.memory.config.rules {
+            Rules::Paper => self.search_paper(x, scores, teacher)?,
+            Rules::AllModels => self.search_concepts(x, scores, teacher)?,
+        };
+        if let Some(max) = self.memory.config.max_models {
+            outcome
+                .consolidated
+                .extend(fit_capacity(&mut self.memory, max, outcome.concept)?);
+        }
+        Ok(outcome)
+    }
+
+    /// Figure 3 as the paper has it: LTM prototypes of untried concepts by likelihood, then WM exemplars.
+    fn search_paper(
+        &mut self,
+        x: &Sequence,
+        scores: &[(ModelId, f64)],
+        teacher: &mut dyn Teacher,
+    ) -> Result<Outcome, HmmError> {
         self.memory.demos_seen += 1;
         let mut tried: HashSet<ConceptId> = HashSet::new();
         let mut first = 0i8;
@@ -122,6 +145,67 @@ impl Learner {
                 });
             }
         }
+        self.new_concept(x, teacher, first, punishments)
+    }
+
+    /// Figure 3 over concepts: every concept in the order of its best model (prototype or exemplar); the
+    /// rewarded concept's best prototype absorbs `x` if `x` is likely enough under it (ll_min), else `x`
+    /// becomes an exemplar of it.
+    fn search_concepts(
+        &mut self,
+        x: &Sequence,
+        scores: &[(ModelId, f64)],
+        teacher: &mut dyn Teacher,
+    ) -> Result<Outcome, HmmError> {
+        self.memory.demos_seen += 1;
+        let ranked = rank_concepts(
+            &self.memory,
+            scores,
+            &[ModelKind::Prototype, ModelKind::Exemplar],
+        );
+        let mut first = 0i8;
+        for (punishments, c) in ranked.iter().enumerate() {
+            let judgment = teacher.judge(c.concept);
+            if first == 0 {
+                first = if judgment == Judgment::Reward { 1 } else { -1 };
+            }
+            if judgment == Judgment::Punish {
+                continue;
+            }
+            let proto = rank_concepts(&self.memory, scores, &[ModelKind::Prototype])
+                .into_iter()
+                .find(|p| p.concept == c.concept);
+            let (action, consolidated) = match proto {
+                Some(p) => self.absorb(
+                    x,
+                    p.model,
+                    ModelKind::Prototype,
+                    p.log_likelihood,
+                    c.concept,
+                )?,
+                None => {
+                    self.absorb(x, c.model, ModelKind::Exemplar, c.log_likelihood, c.concept)?
+                }
+            };
+            return Ok(Outcome {
+                first_reinforcement: first,
+                punishments,
+                concept: c.concept,
+                action,
+                consolidated,
+            });
+        }
+        self.new_concept(x, teacher, first, ranked.len())
+    }
+
+    /// Every concept was rejected (Figure 3, line 28): `x` founds a new one.
+    fn new_concept(
+        &mut self,
+        x: &Sequence,
+        teacher: &mut dyn Teacher,
+        first: i8,
+        punishments: usize,
+    ) -> Result<Outcome, HmmError> {
         let concept = self.memory.next_concept;
         self.memory.next_concept += 1;
         let name = teacher.name_new_concept(concept);
@@ -177,10 +261,10 @@ impl Learner {
 
     fn new_exemplar(&mut self, x: &Sequence, concept: ConceptId) -> Result<ModelId, HmmError> {
         let mem = &mut self.memory;
-        let (hmm, _) = mem
-            .config
-            .hmm
-            .fit(std::slice::from_ref(x), &[1.0], &mut mem.rng)?;
+        let (hmm, _) =
+            mem.config
+                .exemplar_hmm()
+                .fit(std::slice::from_ref(x), &[1.0], &mut mem.rng)?;
         let id = mem.next_model;
         mem.next_model += 1;
         let mut m = Model {
@@ -216,25 +300,34 @@ impl Learner {
         Ok(())
     }
 
-    /// Recall (section 4.3): the most likely LTM prototype names the concept; WM when LTM is empty.
+    /// Recall (section 4.3) under the rules: the concept of the best model ([`Learner::concept_ranking`]).
     pub fn recall(&self, x: &Sequence) -> Option<Recognition> {
         self.recall_scored(&self.score(x))
     }
 
     /// Recall from given scores.
     pub fn recall_scored(&self, scores: &[(ModelId, f64)]) -> Option<Recognition> {
-        let kind = if self.memory.ltm_size() > 0 {
-            ModelKind::Prototype
-        } else {
-            ModelKind::Exemplar
-        };
-        let none = HashSet::new();
-        let (model, ll) = self.best_untried(scores, kind, &none)?;
-        let concept = self.memory.model(model)?.concept;
+        let ranked = self.concept_ranking(scores);
+        let best = ranked.first()?;
         Some(Recognition {
-            concept,
-            model,
-            log_likelihood: ll,
+            concept: best.concept,
+            model: best.model,
+            log_likelihood: best.log_likelihood,
+            margin: ranked
+                .get(1)
+                .map_or(f64::INFINITY, |r| best.log_likelihood - r.log_likelihood),
         })
+    }
+
+    /// The concepts recall chooses from, best first, each with its best model and score: under the paper's
+    /// rules only LTM prototypes count once any exists (WM exemplars before); under [`Rules::AllModels`]
+    /// every model does.
+    pub fn concept_ranking(&self, scores: &[(ModelId, f64)]) -> Vec<ConceptScore> {
+        let kinds: &[ModelKind] = match self.memory.config.rules {
+            Rules::Paper if self.memory.ltm_size() > 0 => &[ModelKind::Prototype],
+            Rules::Paper => &[ModelKind::Exemplar],
+            Rules::AllModels => &[ModelKind::Prototype, ModelKind::Exemplar],
+        };
+        rank_concepts(&self.memory, scores, kinds)
     }
 }

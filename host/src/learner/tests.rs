@@ -208,3 +208,172 @@ fn a_memory_whose_models_fail_their_own_checks_is_refused_by_name() {
     std::fs::write(&p, Memory::file_bytes(&value)).unwrap();
     assert_eq!(Memory::load(&p).unwrap(), mem);
 }
+
+fn all_models_learner(states: usize) -> Learner {
+    let cfg = LearnerConfig {
+        hmm: crate::hmm::HmmConfig {
+            n_states: states,
+            ..Default::default()
+        },
+        ..LearnerConfig::default()
+    };
+    assert_eq!(cfg.rules, Rules::AllModels);
+    Learner::new(cfg, 42)
+}
+
+/// Teaches `demos` (meaning, sequence) in order with the oracle.
+fn teach(l: &mut Learner, demos: &[(&str, Sequence)]) {
+    let mut t = OracleTeacher::new();
+    for (meaning, x) in demos {
+        t.present(meaning);
+        l.observe(x, &mut t).unwrap();
+    }
+}
+
+#[test]
+fn a_concept_without_a_prototype_is_recognised_from_its_exemplars() {
+    let mut rng = ChaCha8Rng::seed_from_u64(3);
+    let mut demos: Vec<(&str, Sequence)> = (0..8)
+        .map(|_| ("right", stroke(&mut rng, 3.0, 0.0, 30)))
+        .collect();
+    demos.push(("down", stroke(&mut rng, 0.0, 3.0, 30)));
+    let mut l = all_models_learner(3);
+    teach(&mut l, &demos);
+    assert!(l.memory.ltm_size() >= 1, "the rights consolidated");
+    let down = l
+        .memory
+        .concepts
+        .iter()
+        .find(|c| c.name == "down")
+        .unwrap()
+        .id;
+    assert!(l
+        .memory
+        .models
+        .iter()
+        .all(|m| m.concept != down || m.kind == ModelKind::Exemplar));
+    let x = stroke(&mut rng, 0.0, 3.0, 30);
+    let r = l.recall(&x).unwrap();
+    assert_eq!(r.concept, down);
+    assert!(r.margin > 0.0);
+    // The paper's rule names the only prototype's concept: what the new rules fix.
+    l.memory.config.rules = Rules::Paper;
+    assert_ne!(l.recall(&x).unwrap().concept, down);
+}
+
+#[test]
+fn a_broad_prototype_does_not_take_a_clear_demo_of_another_concept() {
+    let mut rng = ChaCha8Rng::seed_from_u64(4);
+    // One concept drawn in every direction at many speeds: its prototype is broad.
+    let mut demos: Vec<(&str, Sequence)> = (0..24)
+        .map(|i| {
+            let a = i as f64 * std::f64::consts::TAU / 24.0;
+            let v = 1.0 + (i % 4) as f64;
+            (
+                "scribble",
+                stroke(&mut rng, v * a.cos(), v * a.sin(), 20 + i),
+            )
+        })
+        .collect();
+    demos.push(("up", stroke(&mut rng, 0.3, -3.0, 30)));
+    let mut l = all_models_learner(3);
+    teach(&mut l, &demos);
+    let broad = l
+        .memory
+        .of_kind(ModelKind::Prototype)
+        .max_by_key(|m| m.demos.len())
+        .unwrap();
+    assert!(broad.demos.len() >= 3, "{}", broad.demos.len());
+    let up = l
+        .memory
+        .concepts
+        .iter()
+        .find(|c| c.name == "up")
+        .unwrap()
+        .id;
+    for _ in 0..10 {
+        let x = stroke(&mut rng, 0.3, -3.0, 30);
+        assert_eq!(l.recall(&x).unwrap().concept, up);
+    }
+}
+
+#[test]
+fn memory_never_holds_more_models_than_allowed() {
+    let mut rng = ChaCha8Rng::seed_from_u64(5);
+    let dirs = [(3.0, 0.0), (0.0, 3.0), (-3.0, 0.0)];
+    let demos: Vec<(&str, Sequence)> = (0..30)
+        .map(|i| {
+            let (dx, dy) = dirs[i % 3];
+            let name = ["right", "down", "left"][i % 3];
+            // Every other demo of a concept is much longer: many stay exemplars.
+            (name, stroke(&mut rng, dx, dy, 10 + 25 * (i / 3 % 2)))
+        })
+        .collect();
+    let mut l = Learner::new(
+        LearnerConfig {
+            max_models: Some(5),
+            // Clustering never starts: only the capacity rule merges.
+            num_th: 1000,
+            ..all_models_learner(3).memory.config
+        },
+        1,
+    );
+    let mut t = OracleTeacher::new();
+    for (meaning, x) in &demos {
+        t.present(meaning);
+        l.observe(x, &mut t).unwrap();
+        assert!(l.memory.models.len() <= 5, "{}", l.memory.models.len());
+    }
+    assert_eq!(l.memory.concepts.len(), 3);
+    // Every demo is still held by some model of its concept.
+    assert_eq!(
+        l.memory.models.iter().map(|m| m.demos.len()).sum::<usize>(),
+        demos.len()
+    );
+    for (meaning, x) in &demos {
+        let r = l.recall(x).unwrap();
+        assert_eq!(&l.memory.concept(r.concept).unwrap().name, meaning);
+    }
+}
+
+/// The user-dependent protocol's draw of one group of the $1 study: 16 gestures, `k` demos each.
+fn gestures(group: &str, k: usize, seed: u64) -> Vec<crate::data::Demo> {
+    let path =
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../data/dollar1/classes.jsonl");
+    let all: Vec<crate::data::Demo> = crate::data::load(&path)
+        .unwrap()
+        .into_iter()
+        .filter(|d| d.id.starts_with(group))
+        .collect();
+    let refs: Vec<&crate::data::Demo> = all.iter().collect();
+    let (train, _) = crate::eval::protocols::user_dependent_split(&refs, k, seed);
+    train.into_iter().cloned().collect()
+}
+
+#[test]
+fn first_guesses_do_not_get_worse_as_more_concepts_are_taught() {
+    let demos = gestures("s02/medium/", 5, 11);
+    let feats = crate::data::FeatureConfig::default();
+    let mut l = Learner::new(LearnerConfig::default(), 11);
+    let mut t = OracleTeacher::new();
+    let mut seen = std::collections::HashSet::new();
+    // (rewarded first guesses, demos of known concepts) in each half of training.
+    let mut halves = [(0usize, 0usize); 2];
+    for (i, d) in demos.iter().enumerate() {
+        t.present(&d.concept);
+        let o = l.observe(&feats.extract(d), &mut t).unwrap();
+        if !seen.insert(d.concept.clone()) {
+            let h = &mut halves[usize::from(i >= demos.len() / 2)];
+            h.0 += usize::from(o.first_reinforcement == 1);
+            h.1 += 1;
+        }
+    }
+    assert_eq!(seen.len(), 16);
+    let rate = |(r, n): (usize, usize)| r as f64 / n as f64;
+    assert!(
+        rate(halves[1]) >= rate(halves[0]),
+        "first-reward rate fell from {:?} to {:?}",
+        halves[0],
+        halves[1]
+    );
+}
