@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
-# Measures the learner's choices where the paper is silent or loses (host/README.md): each configuration is
-# cross-validated (5 folds) with seeds 1..N on the bundled relational sample, and the mean accuracy over
-# the seeds is printed. Usage: bench/ablation.sh [SEEDS] [DATA]
+# Measures the learner's choices where the paper is silent or loses (host/README.md): each configuration of
+# the paper's rules is cross-validated (5 folds) with seeds 1..N on the bundled relational sample, and the
+# mean accuracy over the seeds is printed. Usage: bench/ablation.sh [SEEDS] [DATA]
 set -euo pipefail
 cd "$(dirname "$0")/.."
 seeds=${1:-5}
@@ -28,7 +28,7 @@ for c in "${configs[@]}"; do
   ltm=()
   for s in $(seq 1 "$seeds"); do
     # shellcheck disable=SC2086
-    $m eval --data "$data" --seed "$s" --out "$out" --no-baselines $c >/dev/null 2>&1
+    $m eval --data "$data" --seed "$s" --out "$out" --no-baselines --rules paper $c >/dev/null 2>&1
     read -r a w l < <(python3 -c "import json;r=json.load(open('$out/report.json'));print(r['accuracy']['mean'],r['wm_size']['mean'],r['ltm_size']['mean'])")
     accs+=("$a"); wm+=("$w"); ltm+=("$l")
   done

@@ -112,6 +112,29 @@ fn eval_on_relational_reaches_the_accuracy_and_writes_every_artefact() {
     assert!(md.contains("Table 1") && md.contains("Table 2") && md.contains("Table 3"));
 }
 
+/// `--rules paper` reproduces the paper's rules' figures on the bundled sample exactly (host/README.md), and
+/// the report names the rules.
+#[test]
+fn the_paper_rules_reproduce_their_figures_and_the_report_names_them() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("paper");
+    run(bin()
+        .args(["eval", "--seed", "1", "--no-baselines", "--rules", "paper"])
+        .arg("--data")
+        .arg(sample())
+        .arg("--out")
+        .arg(&out));
+    let r: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out.join("report.json")).unwrap()).unwrap();
+    assert_eq!(r["learner"]["rules"], "paper");
+    let close = |v: &serde_json::Value, want: f64| (v.as_f64().unwrap() - want).abs() < 1e-9;
+    assert!(close(&r["accuracy"]["mean"], 0.98), "{}", r["accuracy"]);
+    assert!(close(&r["wm_size"]["mean"], 8.4), "{}", r["wm_size"]);
+    assert!(close(&r["ltm_size"]["mean"], 10.0), "{}", r["ltm_size"]);
+    let md = std::fs::read_to_string(out.join("report.md")).unwrap();
+    assert!(md.contains("Learner rules: `paper`"), "{md}");
+}
+
 #[test]
 fn split_writes_the_folds_that_eval_uses() {
     let dir = tempfile::tempdir().unwrap();
