@@ -43,13 +43,14 @@ impl Robot for HostRobot {
     }
 }
 
+/// The paper's rules: with them these six demos make a prototype (the session's kinds of entries all occur).
 fn config() -> LearnerConfig {
     LearnerConfig {
         hmm: HmmConfig {
             n_states: 4,
             ..HmmConfig::default()
         },
-        ..LearnerConfig::default()
+        ..LearnerConfig::paper()
     }
 }
 
