@@ -6,6 +6,7 @@ use anyhow::{Context, Result};
 use clap::Args;
 
 use marionette_host::data;
+use marionette_host::fsutil::Outputs;
 use marionette_host::teach::demo::{self, DemoConfig};
 use marionette_link::hil_sim;
 
@@ -15,9 +16,15 @@ pub struct DemoArgs {
     /// Demonstrations (default: the bundled $1 sample, data/dollar1/relational.jsonl).
     #[arg(long, default_value = "data/dollar1/relational.jsonl")]
     data: PathBuf,
-    /// Folder for the memory, its journal, the folds and the report.
+    /// Folder for the memory, its journal, the folds and the report. A second run replaces only what an
+    /// earlier `demo` wrote there and is unchanged since (the folder's .marionette-outputs.json lists it):
+    /// a memory taught further by hand, or any file of the user's, is left alone and the run refused.
     #[arg(long, default_value = "out/demo")]
     out: PathBuf,
+    /// Replace files in --out that are not demo's own earlier outputs, and symbolic links (never their
+    /// targets, never the data, never a device node).
+    #[arg(long)]
+    force: bool,
     /// Folds of the split (as `eval` and `split` make them).
     #[arg(long, default_value_t = 5)]
     folds: usize,
@@ -44,6 +51,12 @@ pub fn run_demo(a: &DemoArgs) -> Result<()> {
         a.folds
     );
     let demos = data::load(&a.data)?;
+    // Before the work: every file the run replaces must be its own.
+    let mut outputs = Outputs::new("demo", a.force);
+    outputs.input(&a.data)?;
+    for name in demo::OUTPUT_FILES {
+        outputs.claim(&a.out.join(name))?;
+    }
     let hil_sim = match &a.hil_sim {
         Some(p) => p.clone(),
         None => hil_sim::binary().context("pass --hil-sim PATH")?,
@@ -59,6 +72,7 @@ pub fn run_demo(a: &DemoArgs) -> Result<()> {
     };
     let out = demo::run(&cfg, &demos)?;
     out.write(&a.out)?;
+    outputs.record()?;
     println!(
         "device recall {:.2} % of {} held-out demos (host {:.2} %, agreement {:.2} %); {} concepts, WM {}, LTM {}; report: {}",
         100.0 * out.recall.accuracy,

@@ -9,6 +9,7 @@ use crate::bar::Bar;
 use crate::learn::LearnArgs;
 use marionette_host::data;
 use marionette_host::eval::{self, EvalConfig};
+use marionette_host::fsutil::Outputs;
 
 #[derive(Clone, Copy, PartialEq, ValueEnum)]
 enum ProtocolArg {
@@ -43,9 +44,14 @@ pub struct EvalArgs {
     /// Seed of folds, presentation orders and learning.
     #[arg(long, default_value_t = 1)]
     seed: u64,
-    /// Folder for report.json, report.md and the SVG figures.
+    /// Folder for report.json, report.md and the SVG figures. Files there that an earlier `eval` did not
+    /// write (or that changed since) are never replaced, unless --force.
     #[arg(long, default_value = "out/eval")]
     out: PathBuf,
+    /// Replace existing files that are not eval's own earlier outputs, and symbolic links (never their
+    /// targets, never an input or a device node).
+    #[arg(long)]
+    force: bool,
     /// Presentation orders over which to report accuracy's spread.
     #[arg(long, default_value_t = 1)]
     orders: usize,
@@ -82,6 +88,11 @@ pub struct SplitArgs {
     /// Where to write the test demos (JSON Lines).
     #[arg(long)]
     test: PathBuf,
+    /// Replace existing files that are not split's own earlier outputs, and symbolic links (never their
+    /// targets, never an input or a device node). Without it, only files an earlier `split` wrote and that
+    /// are unchanged since are replaced (the folder's .marionette-outputs.json lists them).
+    #[arg(long)]
+    force: bool,
 }
 
 /// Runs `eval`: cross-validates, writes the report and its figures, prints the headline figures.
@@ -89,8 +100,19 @@ pub fn run_eval(a: EvalArgs) -> Result<()> {
     let demos = data::load(&a.data)?;
     let (learner, features) = a.learn.configs()?;
     features.check(&a.data, &demos)?;
-    // Before the work: an --out that cannot be a folder fails now, not after the evaluation.
+    // Before the work: an --out that cannot be a folder, or holds files that are not eval's own, fails
+    // now, not after the evaluation.
     eval::prepare_dir(&a.out)?;
+    let mut outputs = Outputs::new("eval", a.force);
+    outputs.input(&a.data)?;
+    let files: &[&str] = match a.protocol {
+        ProtocolArg::KFold => &eval::REPORT_FILES,
+        ProtocolArg::UserDependent => &eval::CURVE_FILES,
+        ProtocolArg::UserIndependent => &eval::subject_report::SubjectsReport::FILES,
+    };
+    for name in files {
+        outputs.claim(&a.out.join(name))?;
+    }
     if let Some(p) = a.teacher_error {
         anyhow::ensure!(
             (0.0..=1.0).contains(&p),
@@ -137,6 +159,7 @@ pub fn run_eval(a: EvalArgs) -> Result<()> {
             let report = eval::curve::CurveReport::new(&ctx, &runs);
             drop(bar);
             report.write(&a.out)?;
+            outputs.record()?;
             for p in &report.per_class {
                 let b = p.baselines.as_ref().map_or(String::new(), |b| {
                     format!(
@@ -179,6 +202,7 @@ pub fn run_eval(a: EvalArgs) -> Result<()> {
             );
             drop(bar);
             report.write(&a.out)?;
+            outputs.record()?;
             print!("{}", report.markdown());
             return Ok(());
         }
@@ -186,6 +210,7 @@ pub fn run_eval(a: EvalArgs) -> Result<()> {
     let report = eval::evaluate(&dataset, &demos, &cfg, &bar)?;
     drop(bar);
     eval::write_report(&report, &a.out)?;
+    outputs.record()?;
     println!(
         "accuracy {:.2} % (std {:.2}) over {} folds of {} demos; WM {:.1}, LTM {:.1}; {:.1} s",
         100.0 * report.accuracy.mean,
@@ -223,6 +248,10 @@ pub fn run_split(a: SplitArgs) -> Result<()> {
         a.fold,
         a.folds
     );
+    let mut outputs = Outputs::new("split", a.force);
+    outputs.input(&a.data)?;
+    outputs.claim(&a.train)?;
+    outputs.claim(&a.test)?;
     let (train, test) = eval::folds::split(
         &demos,
         a.folds,
@@ -232,6 +261,7 @@ pub fn run_split(a: SplitArgs) -> Result<()> {
     );
     data::jsonl::save(&a.train, &train).with_context(|| "writing the training fold")?;
     data::jsonl::save(&a.test, &test).with_context(|| "writing the test fold")?;
+    outputs.record()?;
     eprintln!(
         "fold {} of {}: {} training and {} test demos; `marionette teach --seed {}` learns as `eval` does on this fold",
         a.fold,

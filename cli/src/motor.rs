@@ -7,6 +7,7 @@ use anyhow::{bail, Context, Result};
 use clap::Args;
 
 use crate::session::LinkArgs;
+use marionette_host::fsutil::{self, Outputs};
 use marionette_host::learner::{ConceptId, Learner, Memory};
 use marionette_host::motor::babble::observe;
 use marionette_host::motor::camera::CameraClient;
@@ -58,9 +59,14 @@ pub struct PerformArgs {
     /// The concept to perform.
     #[arg(long)]
     concept: String,
-    /// Write the target against the performed path here (default: perform-CONCEPT.svg).
+    /// Write the target against the performed path here (default: perform-CONCEPT.svg). An existing file
+    /// is replaced only when an earlier `perform` wrote it and it is unchanged since.
     #[arg(long)]
     svg: Option<PathBuf>,
+    /// Replace an existing picture that is not perform's own earlier output, or a symbolic link (never its
+    /// target, never the memory, never a device node).
+    #[arg(long)]
+    force: bool,
     /// Print one JSON object: {"concept", "rms_error_fraction", "recognized_as", ...}.
     #[arg(long)]
     json: bool,
@@ -80,6 +86,8 @@ fn concept_id(memory: &Memory, name: &str, file: &std::path::Path) -> Result<Con
 
 /// Babbles for the chosen concepts and saves their programs into the memory.
 pub fn run_babble(a: &BabbleArgs) -> Result<()> {
+    // The memory is updated in place: never through a symbolic link, never a device node.
+    Outputs::new("babble", false).claim_in_place(&a.memory)?;
     let mut memory = Memory::load(&a.memory)?;
     let ids: Vec<ConceptId> = match &a.concept {
         Some(name) => vec![concept_id(&memory, name, &a.memory)?],
@@ -138,6 +146,13 @@ pub fn run_babble(a: &BabbleArgs) -> Result<()> {
 
 /// Performs a concept, measures it, and says what the learner recognises in it.
 pub fn run_perform(a: &PerformArgs) -> Result<()> {
+    let svg = a
+        .svg
+        .clone()
+        .unwrap_or_else(|| PathBuf::from(format!("perform-{}.svg", a.concept)));
+    let mut outputs = Outputs::new("perform", a.force);
+    outputs.input(&a.memory)?;
+    outputs.claim(&svg)?;
     let memory = Memory::load(&a.memory)?;
     let id = concept_id(&memory, &a.concept, &a.memory)?;
     let Some(program) = memory.motor.program(id).cloned() else {
@@ -167,12 +182,12 @@ pub fn run_perform(a: &PerformArgs) -> Result<()> {
         .recall(&perceive(&p.performed))
         .and_then(|r| learner.memory.concept(r.concept))
         .map(|c| c.name.clone());
-    let svg = a
-        .svg
-        .clone()
-        .unwrap_or_else(|| PathBuf::from(format!("perform-{}.svg", a.concept)));
-    std::fs::write(&svg, paths_svg(&a.concept, &p.target, &p.performed))
-        .with_context(|| format!("writing {}", svg.display()))?;
+    fsutil::write_atomic(
+        &svg,
+        paths_svg(&a.concept, &p.target, &p.performed).as_bytes(),
+    )
+    .with_context(|| format!("writing {}", svg.display()))?;
+    outputs.record()?;
     if a.json {
         let out = serde_json::json!({
             "concept": a.concept,

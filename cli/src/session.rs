@@ -228,6 +228,12 @@ pub struct TeachArgs {
 
 /// Runs a teach session against the device.
 pub fn run_teach(a: &TeachArgs, config: &LearnerConfig, features: &FeatureConfig) -> Result<()> {
+    // The memory and its journal are updated in place: never the data, never through a symbolic link,
+    // never a device node.
+    let mut outputs = marionette_host::fsutil::Outputs::new("teach", false);
+    outputs.input(&a.data)?;
+    outputs.claim_in_place(&a.memory)?;
+    outputs.claim_in_place(&marionette_host::teach::Journal::path_for(&a.memory))?;
     let demos = data::load(&a.data)?;
     features.check(&a.data, &demos)?;
     let memory = open_memory(&a.memory, config, a.seed)?;

@@ -7,6 +7,7 @@ use anyhow::{Context, Result};
 use clap::Args;
 
 use marionette_host::data;
+use marionette_host::fsutil::{self, AtomicFile, Outputs};
 use marionette_vision::render::{self, Clutter, RenderConfig};
 use marionette_vision::saliency::Weights;
 use marionette_vision::track::{self, SplitConfig, TrackerConfig};
@@ -17,9 +18,14 @@ use marionette_vision::video;
 pub struct TrackArgs {
     /// A `.y4m` file or a folder of numbered PNG frames.
     pub video: PathBuf,
-    /// Where to write the demonstration(s), JSON Lines.
+    /// Where to write the demonstration(s), JSON Lines. An existing file is replaced only when an earlier
+    /// `track` wrote it and it is unchanged since (its folder's .marionette-outputs.json says so).
     #[arg(long)]
     pub out: PathBuf,
+    /// Replace an existing file that is not track's own earlier output, or a symbolic link (never its
+    /// target, never the video, never a device node).
+    #[arg(long)]
+    pub force: bool,
     /// The perceptual label of the gesture(s).
     #[arg(long, default_value = "unknown")]
     pub label: String,
@@ -95,6 +101,9 @@ impl TrackArgs {
 /// Tracks a video and writes its demonstration(s).
 pub fn run_track(a: &TrackArgs) -> Result<()> {
     let cfg = a.config()?;
+    let mut outputs = Outputs::new("track", a.force);
+    outputs.input(&a.video)?;
+    outputs.claim(&a.out)?;
     let mut src = video::open(&a.video, a.fps)?;
     let (w, h) = (src.info().width, src.info().height);
     anyhow::ensure!(
@@ -130,6 +139,7 @@ pub fn run_track(a: &TrackArgs) -> Result<()> {
         vec![t.demo(&id, &a.label, &concept)]
     };
     data::jsonl::save(&a.out, &demos)?;
+    outputs.record()?;
     let seen = t.points.iter().filter(|p| p.detected).count();
     eprintln!(
         "{} frames at {}x{} tracked in {:.2} s ({:.0} frames/s); hand detected in {} frames, {} restarts; {} demo(s) -> {}",
@@ -155,9 +165,15 @@ pub struct RenderArgs {
     /// The demo(s) to render; several are drawn one after another with --pause-ms rests.
     #[arg(long, required = true)]
     pub id: Vec<String>,
-    /// The video to write (`.y4m`); the truth goes beside it as `<stem>.truth.jsonl`.
+    /// The video to write (`.y4m`); the truth goes beside it as `<stem>.truth.jsonl`. Existing files are
+    /// replaced only when an earlier `render-video` wrote them and they are unchanged since (their folder's
+    /// .marionette-outputs.json says so).
     #[arg(long)]
     pub out: PathBuf,
+    /// Replace existing files that are not render-video's own earlier outputs, and symbolic links (never
+    /// their targets, never the data, never a device node).
+    #[arg(long)]
+    pub force: bool,
     /// Picks the background, distractors, skin tones and noise.
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
@@ -209,17 +225,18 @@ pub fn run_render(a: &RenderArgs) -> Result<()> {
         clutter,
         ..RenderConfig::default()
     };
-    let file =
-        std::fs::File::create(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
-    let mut w = video::Y4mWriter::new(
-        std::io::BufWriter::new(file),
-        cfg.width,
-        cfg.height,
-        cfg.fps,
-    )?;
+    let truth_path = truth_path(&a.out);
+    let mut outputs = Outputs::new("render-video", a.force);
+    outputs.input(&a.data)?;
+    outputs.claim(&a.out)?;
+    outputs.claim(&truth_path)?;
     if let Some(dir) = &a.png {
         std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
     }
+    // The video appears at --out only once it is whole.
+    let file =
+        AtomicFile::create(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
+    let mut w = video::Y4mWriter::new(file, cfg.width, cfg.height, cfg.fps)?;
     let mut k = 0;
     let mut failed: Option<anyhow::Error> = None;
     let truth = render::render(&demos, &cfg, |rgb| {
@@ -230,12 +247,13 @@ pub fn run_render(a: &RenderArgs) -> Result<()> {
             .write_rgb(rgb)
             .with_context(|| format!("writing {}", a.out.display()))
             .and_then(|_| match &a.png {
-                Some(dir) => Ok(video::write_png(
-                    &dir.join(format!("frame_{k:05}.png")),
-                    cfg.width,
-                    cfg.height,
-                    rgb,
-                )?),
+                Some(dir) => {
+                    let p = dir.join(format!("frame_{k:05}.png"));
+                    outputs.claim(&p)?;
+                    let bytes = video::encode_png(&p, cfg.width, cfg.height, rgb)?;
+                    fsutil::write_atomic(&p, &bytes)
+                        .with_context(|| format!("writing {}", p.display()))
+                }
                 None => Ok(()),
             });
         failed = r.err();
@@ -244,7 +262,9 @@ pub fn run_render(a: &RenderArgs) -> Result<()> {
     if let Some(e) = failed {
         return Err(e);
     }
-    w.finish()?;
+    w.finish()?
+        .commit()
+        .with_context(|| format!("writing {}", a.out.display()))?;
     let first = demos[0];
     let id = a.id.join("+");
     let (label, concept) = if demos.len() == 1 {
@@ -252,8 +272,8 @@ pub fn run_render(a: &RenderArgs) -> Result<()> {
     } else {
         ("sequence".to_string(), "sequence".to_string())
     };
-    let truth_path = truth_path(&a.out);
     data::jsonl::save(&truth_path, &[truth.demo(&id, &label, &concept)])?;
+    outputs.record()?;
     eprintln!(
         "{} frames at {}x{}, {} fps -> {}; truth -> {}",
         truth.points.len(),

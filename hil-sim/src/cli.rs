@@ -24,7 +24,8 @@ use marionette_link::hil_sim::POWER_CUT;
 #[derive(Debug, Parser)]
 #[command(name = "hil-sim", version)]
 pub struct Args {
-    /// Make PATH a symbolic link to the serial pty (a stale link there is replaced).
+    /// Make PATH a symbolic link to the serial pty (a stale link there, whose target is gone, is replaced;
+    /// a live one is refused and left alone).
     #[arg(long, value_name = "PATH")]
     pub serial: Option<PathBuf>,
     /// Make PATH a symbolic link to the SLCAN adapter's pty.

@@ -3,6 +3,7 @@
 //! clients of a Unix socket.
 
 use std::io::{self, ErrorKind, Write};
+use std::os::unix::fs::MetadataExt;
 use std::os::unix::net::{UnixListener, UnixStream};
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -23,11 +24,14 @@ pub const PLANT_PERIOD: Duration = Duration::from_millis(2);
 pub struct CameraSocket {
     listener: UnixListener,
     path: PathBuf,
+    /// (device, inode) of the socket file bound, so that only it is removed.
+    id: (u64, u64),
     clients: Vec<UnixStream>,
 }
 
 impl CameraSocket {
-    /// Binds `path` (a stale socket there is replaced; any other file is an error).
+    /// Binds `path` (a stale socket there, one nobody listens on, is replaced; a live socket or any other
+    /// file is an error).
     pub fn bind(path: &Path) -> io::Result<Self> {
         use std::os::unix::fs::FileTypeExt;
         if let Ok(meta) = std::fs::symlink_metadata(path) {
@@ -37,13 +41,24 @@ impl CameraSocket {
                     format!("{} exists and is not a socket", path.display()),
                 ));
             }
+            if UnixStream::connect(path).is_ok() {
+                return Err(io::Error::new(
+                    ErrorKind::AddrInUse,
+                    format!(
+                        "{} is a live socket (another hil-sim's camera?); not replacing it",
+                        path.display()
+                    ),
+                ));
+            }
             std::fs::remove_file(path)?;
         }
         let listener = UnixListener::bind(path)?;
         listener.set_nonblocking(true)?;
+        let id = std::fs::symlink_metadata(path).map(|m| (m.dev(), m.ino()))?;
         Ok(Self {
             listener,
             path: path.to_owned(),
+            id,
             clients: Vec::new(),
         })
     }
@@ -62,8 +77,11 @@ impl CameraSocket {
 }
 
 impl Drop for CameraSocket {
+    /// Removes the socket file, if it is still this one's.
     fn drop(&mut self) {
-        let _ = std::fs::remove_file(&self.path);
+        if std::fs::symlink_metadata(&self.path).is_ok_and(|m| (m.dev(), m.ino()) == self.id) {
+            let _ = std::fs::remove_file(&self.path);
+        }
     }
 }
 

@@ -37,6 +37,15 @@ pub enum PtyError {
     /// Something that is not a symbolic link is in the way; it is left alone.
     #[error("{0} exists and is not a symbolic link; not replacing it")]
     NotALink(PathBuf),
+    /// A symbolic link whose target exists (another emulator's pty, or a file) is in the way; it is left
+    /// alone.
+    #[error("{} is a live symbolic link (to {}, which exists: another hil-sim's pty?); not replacing it (remove it if it is stale)", link.display(), target.display())]
+    LiveLink {
+        /// The link.
+        link: PathBuf,
+        /// What it points to.
+        target: PathBuf,
+    },
 }
 
 fn link_note(link: &Option<PathBuf>) -> String {
@@ -55,7 +64,8 @@ pub struct Pty {
 }
 
 impl Pty {
-    /// Opens a pty; with `link`, makes `link` a symbolic link to its slave (replacing a stale link).
+    /// Opens a pty; with `link`, makes `link` a symbolic link to its slave (replacing a stale link, one
+    /// whose target is gone; a live one is refused).
     pub fn open(link: Option<&Path>) -> Result<Self, PtyError> {
         let err = |source| PtyError::Open {
             link: link.map(Path::to_owned),
@@ -100,7 +110,16 @@ fn replace_link(link: &Path, target: &Path) -> Result<(), PtyError> {
         source,
     };
     match std::fs::symlink_metadata(link) {
-        Ok(m) if m.file_type().is_symlink() => std::fs::remove_file(link).map_err(err)?,
+        // Stale: what it points to is gone (the pty of an emulator that exited without removing it).
+        Ok(m) if m.file_type().is_symlink() && std::fs::metadata(link).is_err() => {
+            std::fs::remove_file(link).map_err(err)?
+        }
+        Ok(m) if m.file_type().is_symlink() => {
+            return Err(PtyError::LiveLink {
+                link: link.to_owned(),
+                target: std::fs::read_link(link).unwrap_or_default(),
+            })
+        }
         Ok(_) => return Err(PtyError::NotALink(link.to_owned())),
         Err(e) if e.kind() == io::ErrorKind::NotFound => {}
         Err(e) => return Err(err(e)),

@@ -105,6 +105,36 @@ fn a_stale_link_is_replaced_and_a_regular_file_is_refused() {
 }
 
 #[test]
+fn a_live_link_is_refused_and_left_to_the_emulator_it_belongs_to() {
+    let dir = tempfile::tempdir().unwrap();
+    let serial = dir.path().join("serial");
+    let first = spawn(&["--serial", serial.to_str().unwrap()]);
+    let pty = std::fs::read_link(&serial).unwrap();
+    // A second emulator on the same link refuses it, and at its exit does not remove it.
+    let (code, text) = run(&["--serial", serial.to_str().unwrap()]);
+    assert_eq!(code, 1, "{text}");
+    assert!(
+        text.contains(serial.to_str().unwrap()) && text.contains("live"),
+        "{text}"
+    );
+    assert_eq!(std::fs::read_link(&serial).unwrap(), pty);
+    // A link to a user's file is live too: the file and the link stay.
+    let notes = dir.path().join("notes.txt");
+    std::fs::write(&notes, b"keep me").unwrap();
+    let link = dir.path().join("link");
+    std::os::unix::fs::symlink(&notes, &link).unwrap();
+    let (code, text) = run(&["--can", link.to_str().unwrap()]);
+    assert_eq!(code, 1, "{text}");
+    assert_eq!(std::fs::read_link(&link).unwrap(), notes);
+    assert_eq!(std::fs::read(&notes).unwrap(), b"keep me");
+    assert_eq!(first.terminate().unwrap().code(), Some(0));
+    assert!(
+        std::fs::symlink_metadata(&serial).is_err(),
+        "removed at exit"
+    );
+}
+
+#[test]
 fn a_flash_file_of_another_size_is_refused_by_name() {
     let dir = tempfile::tempdir().unwrap();
     let flash = dir.path().join("flash.bin");

@@ -149,14 +149,27 @@ pub fn decode_png(
 
 /// Writes an interleaved RGB image as an 8-bit PNG (used by tests and for inspecting renders).
 pub fn write_png(path: &Path, width: usize, height: usize, rgb: &[u8]) -> Result<(), VideoError> {
+    let bytes = encode_png(path, width, height, rgb)?;
+    std::fs::write(path, bytes).map_err(|e| VideoError::new(path, None, e.to_string()))
+}
+
+/// Encodes an interleaved RGB image as an 8-bit PNG's bytes (`path` names it in errors), for a caller
+/// that writes the file its own way (atomically).
+pub fn encode_png(
+    path: &Path,
+    width: usize,
+    height: usize,
+    rgb: &[u8],
+) -> Result<Vec<u8>, VideoError> {
     let err = |what: String| VideoError::new(path, None, what);
-    let file = File::create(path).map_err(|e| err(e.to_string()))?;
-    let mut enc = png::Encoder::new(std::io::BufWriter::new(file), width as u32, height as u32);
+    let mut out = Vec::new();
+    let mut enc = png::Encoder::new(&mut out, width as u32, height as u32);
     enc.set_color(png::ColorType::Rgb);
     enc.set_depth(png::BitDepth::Eight);
     let mut w = enc.write_header().map_err(|e| err(e.to_string()))?;
     w.write_image_data(rgb).map_err(|e| err(e.to_string()))?;
-    w.finish().map_err(|e| err(e.to_string()))
+    w.finish().map_err(|e| err(e.to_string()))?;
+    Ok(out)
 }
 
 #[cfg(test)]

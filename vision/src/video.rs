@@ -10,7 +10,7 @@ use std::path::{Path, PathBuf};
 
 use super::frame::check_frame_size;
 pub use super::frame::{rgb_to_yuv, Frame, Pixels, VideoInfo, VideoSource, MAX_FRAME_PIXELS};
-pub use super::png_folder::{decode_png, read_png, write_png, PngFolder};
+pub use super::png_folder::{decode_png, encode_png, read_png, write_png, PngFolder};
 use super::VideoError;
 
 /// Opens a `.y4m` file or a folder of PNG frames (at `png_fps` frames a second).

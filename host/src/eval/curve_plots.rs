@@ -46,56 +46,63 @@ pub fn learning_curve(path: &Path, r: &CurveReport) -> PlotResult {
         .fold(1.0, f64::min);
     let low = ((low * 20.0).floor() / 20.0).clamp(0.0, 0.95);
     let k_max = r.per_class.iter().map(|p| p.k).max().unwrap_or(1) as f64;
-    let root = SVGBackend::new(path, (760, 460)).into_drawing_area();
-    root.fill(&WHITE)?;
-    let mut chart = ChartBuilder::on(&root)
-        .caption(
-            "Recall accuracy against training demos per label",
-            ("sans-serif", 18),
-        )
-        .margin(12)
-        .x_label_area_size(36)
-        .y_label_area_size(48)
-        .build_cartesian_2d(0.5f64..k_max + 0.5, low..1.005f64)?;
-    chart
-        .configure_mesh()
-        .x_labels(k_max as usize + 1)
-        .x_label_formatter(&|v| format!("{v:.0}"))
-        .x_desc("training demos per label (k)")
-        .y_desc("accuracy")
-        .draw()?;
-    for (i, (name, pts)) in series.iter().enumerate() {
-        let c = COLOURS[i % COLOURS.len()];
-        // Each line is nudged sideways a little so that equal points and their bars stay visible.
-        let dx = (i as f64 - 1.5) * 0.06;
-        chart
-            .draw_series(LineSeries::new(
-                pts.iter().map(|(k, m)| (k + dx, m.mean)),
-                c.stroke_width(2),
-            ))?
-            .label(*name)
-            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(2)));
-        chart.draw_series(pts.iter().map(|(k, m)| {
-            PathElement::new(
-                vec![
-                    (k + dx, (m.mean - m.std).max(low)),
-                    (k + dx, (m.mean + m.std).min(1.005)),
-                ],
-                c.stroke_width(1),
+    // Drawn into memory, then written atomically (never through a link at the path).
+    let mut svg = String::new();
+    {
+        let root = SVGBackend::with_string(&mut svg, (760, 460)).into_drawing_area();
+        root.fill(&WHITE)?;
+        let mut chart = ChartBuilder::on(&root)
+            .caption(
+                "Recall accuracy against training demos per label",
+                ("sans-serif", 18),
             )
-        }))?;
-        chart.draw_series(
-            pts.iter()
-                .map(|(k, m)| Circle::new((k + dx, m.mean), 3, c.filled())),
-        )?;
+            .margin(12)
+            .x_label_area_size(36)
+            .y_label_area_size(48)
+            .build_cartesian_2d(0.5f64..k_max + 0.5, low..1.005f64)?;
+        chart
+            .configure_mesh()
+            .x_labels(k_max as usize + 1)
+            .x_label_formatter(&|v| format!("{v:.0}"))
+            .x_desc("training demos per label (k)")
+            .y_desc("accuracy")
+            .draw()?;
+        for (i, (name, pts)) in series.iter().enumerate() {
+            let c = COLOURS[i % COLOURS.len()];
+            // Each line is nudged sideways a little so that equal points and their bars stay visible.
+            let dx = (i as f64 - 1.5) * 0.06;
+            chart
+                .draw_series(LineSeries::new(
+                    pts.iter().map(|(k, m)| (k + dx, m.mean)),
+                    c.stroke_width(2),
+                ))?
+                .label(*name)
+                .legend(move |(x, y)| {
+                    PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(2))
+                });
+            chart.draw_series(pts.iter().map(|(k, m)| {
+                PathElement::new(
+                    vec![
+                        (k + dx, (m.mean - m.std).max(low)),
+                        (k + dx, (m.mean + m.std).min(1.005)),
+                    ],
+                    c.stroke_width(1),
+                )
+            }))?;
+            chart.draw_series(
+                pts.iter()
+                    .map(|(k, m)| Circle::new((k + dx, m.mean), 3, c.filled())),
+            )?;
+        }
+        chart
+            .configure_series_labels()
+            .position(SeriesLabelPosition::LowerRight)
+            .border_style(BLACK)
+            .background_style(WHITE)
+            .draw()?;
+        root.present()?;
     }
-    chart
-        .configure_series_labels()
-        .position(SeriesLabelPosition::LowerRight)
-        .border_style(BLACK)
-        .background_style(WHITE)
-        .draw()?;
-    root.present()?;
+    crate::fsutil::write_atomic(path, svg.as_bytes())?;
     Ok(())
 }
 
@@ -138,36 +145,43 @@ pub fn punishments(path: &Path, r: &CurveReport) -> PlotResult {
         .flat_map(|(_, v)| v.iter().map(|p| p.1))
         .fold(0.1, f64::max)
         * 1.1;
-    let root = SVGBackend::new(path, (760, 420)).into_drawing_area();
-    root.fill(&WHITE)?;
-    let mut chart = ChartBuilder::on(&root)
-        .caption(
-            "Punishments per demo of an already-taught concept, along training",
-            ("sans-serif", 18),
-        )
-        .margin(12)
-        .x_label_area_size(36)
-        .y_label_area_size(48)
-        .build_cartesian_2d(0f64..x_max, 0f64..y_max)?;
-    chart
-        .configure_mesh()
-        .x_label_formatter(&|v| format!("{v:.0}"))
-        .x_desc("training demo")
-        .y_desc("punishments")
-        .draw()?;
-    let palette = [BLUE, RED, GREEN, MAGENTA, CYAN, BLACK];
-    for (i, (k, pts)) in lines.into_iter().enumerate() {
-        let c = palette[i % palette.len()];
+    // Drawn into memory, then written atomically (never through a link at the path).
+    let mut svg = String::new();
+    {
+        let root = SVGBackend::with_string(&mut svg, (760, 420)).into_drawing_area();
+        root.fill(&WHITE)?;
+        let mut chart = ChartBuilder::on(&root)
+            .caption(
+                "Punishments per demo of an already-taught concept, along training",
+                ("sans-serif", 18),
+            )
+            .margin(12)
+            .x_label_area_size(36)
+            .y_label_area_size(48)
+            .build_cartesian_2d(0f64..x_max, 0f64..y_max)?;
         chart
-            .draw_series(LineSeries::new(pts, c.stroke_width(2)))?
-            .label(format!("k = {k}"))
-            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(2)));
+            .configure_mesh()
+            .x_label_formatter(&|v| format!("{v:.0}"))
+            .x_desc("training demo")
+            .y_desc("punishments")
+            .draw()?;
+        let palette = [BLUE, RED, GREEN, MAGENTA, CYAN, BLACK];
+        for (i, (k, pts)) in lines.into_iter().enumerate() {
+            let c = palette[i % palette.len()];
+            chart
+                .draw_series(LineSeries::new(pts, c.stroke_width(2)))?
+                .label(format!("k = {k}"))
+                .legend(move |(x, y)| {
+                    PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(2))
+                });
+        }
+        chart
+            .configure_series_labels()
+            .border_style(BLACK)
+            .background_style(WHITE)
+            .draw()?;
+        root.present()?;
     }
-    chart
-        .configure_series_labels()
-        .border_style(BLACK)
-        .background_style(WHITE)
-        .draw()?;
-    root.present()?;
+    crate::fsutil::write_atomic(path, svg.as_bytes())?;
     Ok(())
 }

@@ -20,7 +20,7 @@ use crate::data::{Demo, FeatureConfig};
 use crate::hmm::{GaussianHmm, HmmError, Sequence};
 use crate::learner::{Learner, LearnerConfig, ModelKind, NoisyTeacher, OracleTeacher};
 use crate::progress::Progress;
-pub use write::{prepare_dir, write_report, WriteError};
+pub use write::{prepare_dir, write_report, WriteError, CURVE_FILES, REPORT_FILES};
 
 /// What an evaluation runs.
 #[derive(Clone, Debug)]

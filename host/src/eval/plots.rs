@@ -26,67 +26,77 @@ pub fn smooth(v: &[f64], w: usize) -> Vec<f64> {
 
 /// Figure 5: the teacher's first reinforcement per demo, smoothed over 10.
 pub fn reinforcement(path: &Path, first: &[f64]) -> PlotResult {
-    let root = SVGBackend::new(path, (720, 400)).into_drawing_area();
-    root.fill(&WHITE)?;
-    let mut chart = ChartBuilder::on(&root)
-        .caption(
-            "First reinforcement per demonstration (smoothed over 10)",
-            ("sans-serif", 18),
-        )
-        .margin(12)
-        .x_label_area_size(36)
-        .y_label_area_size(44)
-        .build_cartesian_2d(0f64..first.len().max(1) as f64, -1.05f64..1.05f64)?;
-    chart
-        .configure_mesh()
-        .x_desc("demonstration")
-        .y_desc("reinforcement")
-        .draw()?;
-    let s = smooth(first, 10);
-    chart.draw_series(LineSeries::new(
-        s.iter().enumerate().map(|(i, v)| (i as f64 + 1.0, *v)),
-        BLUE.stroke_width(2),
-    ))?;
-    root.present()?;
+    // Drawn into memory, then written atomically (never through a link at the path).
+    let mut svg = String::new();
+    {
+        let root = SVGBackend::with_string(&mut svg, (720, 400)).into_drawing_area();
+        root.fill(&WHITE)?;
+        let mut chart = ChartBuilder::on(&root)
+            .caption(
+                "First reinforcement per demonstration (smoothed over 10)",
+                ("sans-serif", 18),
+            )
+            .margin(12)
+            .x_label_area_size(36)
+            .y_label_area_size(44)
+            .build_cartesian_2d(0f64..first.len().max(1) as f64, -1.05f64..1.05f64)?;
+        chart
+            .configure_mesh()
+            .x_desc("demonstration")
+            .y_desc("reinforcement")
+            .draw()?;
+        let s = smooth(first, 10);
+        chart.draw_series(LineSeries::new(
+            s.iter().enumerate().map(|(i, v)| (i as f64 + 1.0, *v)),
+            BLUE.stroke_width(2),
+        ))?;
+        root.present()?;
+    }
+    crate::fsutil::write_atomic(path, svg.as_bytes())?;
     Ok(())
 }
 
 /// Figure 6: WM and LTM size over the demos.
 pub fn memory(path: &Path, wm: &[f64], ltm: &[f64]) -> PlotResult {
-    let root = SVGBackend::new(path, (720, 400)).into_drawing_area();
-    root.fill(&WHITE)?;
-    let top = wm.iter().chain(ltm).cloned().fold(1.0, f64::max) * 1.1;
-    let mut chart = ChartBuilder::on(&root)
-        .caption(
-            "Memory load: WM exemplars and LTM prototypes",
-            ("sans-serif", 18),
-        )
-        .margin(12)
-        .x_label_area_size(36)
-        .y_label_area_size(44)
-        .build_cartesian_2d(0f64..wm.len().max(1) as f64, 0f64..top)?;
-    chart
-        .configure_mesh()
-        .x_desc("demonstration")
-        .y_desc("models")
-        .draw()?;
-    for (series, colour, name) in [(wm, RED, "WM"), (ltm, BLUE, "LTM")] {
+    // Drawn into memory, then written atomically (never through a link at the path).
+    let mut svg = String::new();
+    {
+        let root = SVGBackend::with_string(&mut svg, (720, 400)).into_drawing_area();
+        root.fill(&WHITE)?;
+        let top = wm.iter().chain(ltm).cloned().fold(1.0, f64::max) * 1.1;
+        let mut chart = ChartBuilder::on(&root)
+            .caption(
+                "Memory load: WM exemplars and LTM prototypes",
+                ("sans-serif", 18),
+            )
+            .margin(12)
+            .x_label_area_size(36)
+            .y_label_area_size(44)
+            .build_cartesian_2d(0f64..wm.len().max(1) as f64, 0f64..top)?;
         chart
-            .draw_series(LineSeries::new(
-                series.iter().enumerate().map(|(i, v)| (i as f64 + 1.0, *v)),
-                colour.stroke_width(2),
-            ))?
-            .label(name)
-            .legend(move |(x, y)| {
-                PathElement::new(vec![(x, y), (x + 20, y)], colour.stroke_width(2))
-            });
+            .configure_mesh()
+            .x_desc("demonstration")
+            .y_desc("models")
+            .draw()?;
+        for (series, colour, name) in [(wm, RED, "WM"), (ltm, BLUE, "LTM")] {
+            chart
+                .draw_series(LineSeries::new(
+                    series.iter().enumerate().map(|(i, v)| (i as f64 + 1.0, *v)),
+                    colour.stroke_width(2),
+                ))?
+                .label(name)
+                .legend(move |(x, y)| {
+                    PathElement::new(vec![(x, y), (x + 20, y)], colour.stroke_width(2))
+                });
+        }
+        chart
+            .configure_series_labels()
+            .border_style(BLACK)
+            .background_style(WHITE)
+            .draw()?;
+        root.present()?;
     }
-    chart
-        .configure_series_labels()
-        .border_style(BLACK)
-        .background_style(WHITE)
-        .draw()?;
-    root.present()?;
+    crate::fsutil::write_atomic(path, svg.as_bytes())?;
     Ok(())
 }
 
@@ -103,118 +113,130 @@ const PALETTE: [RGBColor; 8] = [
 
 /// Figure 7: the proto-symbol space, one labelled point per LTM prototype.
 pub fn proto_symbols(path: &Path, points: &[MdsPoint], concepts: &[String]) -> PlotResult {
-    let root = SVGBackend::new(path, (640, 560)).into_drawing_area();
-    root.fill(&WHITE)?;
-    let span = |f: fn(&MdsPoint) -> f64| {
-        let (lo, hi) = points
-            .iter()
-            .map(f)
-            .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), v| {
-                (a.min(v), b.max(v))
-            });
-        if lo.is_finite() {
-            let pad = ((hi - lo) * 0.15).max(1e-3);
-            (lo - pad)..(hi + pad)
-        } else {
-            -1.0..1.0
-        }
-    };
-    let mut chart = ChartBuilder::on(&root)
-        .caption(
-            "Proto-symbol space of the LTM prototypes (classical MDS)",
-            ("sans-serif", 18),
-        )
-        .margin(12)
-        .x_label_area_size(36)
-        .y_label_area_size(44)
-        .build_cartesian_2d(span(|p| p.x), span(|p| p.y))?;
-    chart
-        .configure_mesh()
-        .x_desc("first principal coordinate")
-        .y_desc("second principal coordinate")
-        .draw()?;
-    for (ci, c) in concepts.iter().enumerate() {
-        let colour = PALETTE[ci % PALETTE.len()];
-        let pts: Vec<(f64, f64)> = points
-            .iter()
-            .filter(|p| &p.concept == c)
-            .map(|p| (p.x, p.y))
-            .collect();
-        if pts.is_empty() {
-            continue;
+    // Drawn into memory, then written atomically (never through a link at the path).
+    let mut svg = String::new();
+    {
+        let root = SVGBackend::with_string(&mut svg, (640, 560)).into_drawing_area();
+        root.fill(&WHITE)?;
+        let span = |f: fn(&MdsPoint) -> f64| {
+            let (lo, hi) = points
+                .iter()
+                .map(f)
+                .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), v| {
+                    (a.min(v), b.max(v))
+                });
+            if lo.is_finite() {
+                let pad = ((hi - lo) * 0.15).max(1e-3);
+                (lo - pad)..(hi + pad)
+            } else {
+                -1.0..1.0
+            }
+        };
+        let mut chart = ChartBuilder::on(&root)
+            .caption(
+                "Proto-symbol space of the LTM prototypes (classical MDS)",
+                ("sans-serif", 18),
+            )
+            .margin(12)
+            .x_label_area_size(36)
+            .y_label_area_size(44)
+            .build_cartesian_2d(span(|p| p.x), span(|p| p.y))?;
+        chart
+            .configure_mesh()
+            .x_desc("first principal coordinate")
+            .y_desc("second principal coordinate")
+            .draw()?;
+        for (ci, c) in concepts.iter().enumerate() {
+            let colour = PALETTE[ci % PALETTE.len()];
+            let pts: Vec<(f64, f64)> = points
+                .iter()
+                .filter(|p| &p.concept == c)
+                .map(|p| (p.x, p.y))
+                .collect();
+            if pts.is_empty() {
+                continue;
+            }
+            chart
+                .draw_series(pts.iter().map(|&p| Circle::new(p, 6, colour.filled())))?
+                .label(c.as_str())
+                .legend(move |(x, y)| Circle::new((x + 10, y), 5, colour.filled()));
         }
         chart
-            .draw_series(pts.iter().map(|&p| Circle::new(p, 6, colour.filled())))?
-            .label(c.as_str())
-            .legend(move |(x, y)| Circle::new((x + 10, y), 5, colour.filled()));
+            .configure_series_labels()
+            .border_style(BLACK)
+            .background_style(WHITE)
+            .draw()?;
+        root.present()?;
     }
-    chart
-        .configure_series_labels()
-        .border_style(BLACK)
-        .background_style(WHITE)
-        .draw()?;
-    root.present()?;
+    crate::fsutil::write_atomic(path, svg.as_bytes())?;
     Ok(())
 }
 
 /// The average confusion matrix as a heat map with the percentages written in.
 pub fn confusion(path: &Path, c: &Confusion) -> PlotResult {
     let n = c.labels.len();
-    let root =
-        SVGBackend::new(path, (160 + 90 * n as u32, 120 + 60 * n as u32)).into_drawing_area();
-    root.fill(&WHITE)?;
-    let mut chart = ChartBuilder::on(&root)
-        .caption(
-            "Average confusion matrix (% of each true concept)",
-            ("sans-serif", 18),
-        )
-        .margin(12)
-        .x_label_area_size(40)
-        .y_label_area_size(100)
-        .build_cartesian_2d(
-            (0..n.max(2) - 1).into_segmented(),
-            (0..n.max(2) - 1).into_segmented(),
-        )?;
-    // A segmented 0..n-1 has n cells. Rows run top to bottom in label order: row r sits at y = n - 1 - r.
-    let name = |v: &SegmentValue<usize>, flip: bool| match v {
-        SegmentValue::CenterOf(i) if *i < n => c.labels[if flip { n - 1 - i } else { *i }].clone(),
-        _ => String::new(),
-    };
-    chart
-        .configure_mesh()
-        .disable_mesh()
-        .x_labels(n)
-        .y_labels(n)
-        .x_label_formatter(&|v| name(v, false))
-        .y_label_formatter(&|v| name(v, true))
-        .x_desc("recognised")
-        .y_desc("true")
-        .draw()?;
-    for (r, row) in c.percent.iter().enumerate() {
-        let y = n - 1 - r;
-        for (col, v) in row.iter().enumerate() {
-            let shade = (255.0 * (1.0 - v / 100.0)) as u8;
-            let cell = [
-                (SegmentValue::Exact(col), SegmentValue::Exact(y)),
-                (SegmentValue::Exact(col + 1), SegmentValue::Exact(y + 1)),
-            ];
-            chart.draw_series(std::iter::once(Rectangle::new(
-                cell,
-                RGBColor(shade, shade, 255).filled(),
-            )))?;
-            let ink = if *v > 50.0 { WHITE } else { BLACK };
-            let style = ("sans-serif", 14)
-                .into_font()
-                .color(&ink)
-                .pos(Pos::new(HPos::Center, VPos::Center));
-            chart.draw_series(std::iter::once(Text::new(
-                format!("{v:.1}"),
-                (SegmentValue::CenterOf(col), SegmentValue::CenterOf(y)),
-                style,
-            )))?;
+    // Drawn into memory, then written atomically (never through a link at the path).
+    let mut svg = String::new();
+    {
+        let root = SVGBackend::with_string(&mut svg, (160 + 90 * n as u32, 120 + 60 * n as u32))
+            .into_drawing_area();
+        root.fill(&WHITE)?;
+        let mut chart = ChartBuilder::on(&root)
+            .caption(
+                "Average confusion matrix (% of each true concept)",
+                ("sans-serif", 18),
+            )
+            .margin(12)
+            .x_label_area_size(40)
+            .y_label_area_size(100)
+            .build_cartesian_2d(
+                (0..n.max(2) - 1).into_segmented(),
+                (0..n.max(2) - 1).into_segmented(),
+            )?;
+        // A segmented 0..n-1 has n cells. Rows run top to bottom in label order: row r sits at y = n - 1 - r.
+        let name = |v: &SegmentValue<usize>, flip: bool| match v {
+            SegmentValue::CenterOf(i) if *i < n => {
+                c.labels[if flip { n - 1 - i } else { *i }].clone()
+            }
+            _ => String::new(),
+        };
+        chart
+            .configure_mesh()
+            .disable_mesh()
+            .x_labels(n)
+            .y_labels(n)
+            .x_label_formatter(&|v| name(v, false))
+            .y_label_formatter(&|v| name(v, true))
+            .x_desc("recognised")
+            .y_desc("true")
+            .draw()?;
+        for (r, row) in c.percent.iter().enumerate() {
+            let y = n - 1 - r;
+            for (col, v) in row.iter().enumerate() {
+                let shade = (255.0 * (1.0 - v / 100.0)) as u8;
+                let cell = [
+                    (SegmentValue::Exact(col), SegmentValue::Exact(y)),
+                    (SegmentValue::Exact(col + 1), SegmentValue::Exact(y + 1)),
+                ];
+                chart.draw_series(std::iter::once(Rectangle::new(
+                    cell,
+                    RGBColor(shade, shade, 255).filled(),
+                )))?;
+                let ink = if *v > 50.0 { WHITE } else { BLACK };
+                let style = ("sans-serif", 14)
+                    .into_font()
+                    .color(&ink)
+                    .pos(Pos::new(HPos::Center, VPos::Center));
+                chart.draw_series(std::iter::once(Text::new(
+                    format!("{v:.1}"),
+                    (SegmentValue::CenterOf(col), SegmentValue::CenterOf(y)),
+                    style,
+                )))?;
+            }
         }
+        root.present()?;
     }
-    root.present()?;
+    crate::fsutil::write_atomic(path, svg.as_bytes())?;
     Ok(())
 }
 

@@ -112,6 +112,9 @@ impl SubjectsReport {
         }
     }
 
+    /// The files [`write`](Self::write) writes into its folder.
+    pub const FILES: [&str; 2] = ["report.json", "report.md"];
+
     /// Writes `report.json` and `report.md` into `dir`.
     pub fn write(&self, dir: &Path) -> Result<(), super::WriteError> {
         let io = |path: &Path, source: std::io::Error| super::WriteError::Io {

@@ -31,6 +31,24 @@ pub enum WriteError {
     },
 }
 
+/// The files [`write_report`] writes into its folder (a command claims them before the work).
+pub const REPORT_FILES: [&str; 6] = [
+    "report.json",
+    "report.md",
+    "first_reinforcement.svg",
+    "memory.svg",
+    "proto_symbols.svg",
+    "confusion.svg",
+];
+
+/// The files [`CurveReport::write`] writes into its folder.
+pub const CURVE_FILES: [&str; 4] = [
+    "report.json",
+    "report.md",
+    "learning_curve.svg",
+    "punishments.svg",
+];
+
 /// Makes `dir` ready for a report before any work is done, so that an `--out` naming a file (or a folder
 /// that cannot be made) fails at once rather than after the whole evaluation.
 pub fn prepare_dir(dir: &Path) -> Result<(), WriteError> {

@@ -113,6 +113,17 @@ pub struct DemoReport {
     pub seconds: f64,
 }
 
+/// The files [`run`] and [`DemoReport::write`] make afresh in the output folder, replacing any earlier
+/// ones: a command claims them first (`fsutil::Outputs`), so that none of them is a file it did not make.
+pub const OUTPUT_FILES: [&str; 6] = [
+    "train.jsonl",
+    "test.jsonl",
+    "memory.json",
+    "memory.json.journal",
+    "report.json",
+    "report.md",
+];
+
 /// Starts hil-sim (in its provisioning state) with its links at `dir/serial` and `dir/can` and waits for its `ready` block (at most
 /// [`READY_TIMEOUT`]); it is stopped (SIGTERM) when the handle drops.
 pub fn start_emulator(program: &Path, dir: &Path) -> Result<HilSim, LaunchError> {
