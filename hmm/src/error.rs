@@ -9,9 +9,14 @@ pub enum HmmError {
     /// A NaN or infinity where a finite number is needed.
     #[error("non-finite values in {0}")]
     NotFinite(&'static str),
-    /// A covariance that cannot be factored.
-    #[error("covariance is not positive definite: {0}")]
-    NotPositiveDefinite(String),
+    /// A covariance that cannot be factored (its symmetric part, row-major, as it was tried).
+    #[error("covariance is not positive definite: {}", rows(.dim, .covariance))]
+    NotPositiveDefinite {
+        /// Rows and columns.
+        dim: usize,
+        /// The entries, row-major.
+        covariance: Vec<f64>,
+    },
     /// Training was given nothing to learn from.
     #[error("no training frames (every sequence is empty or has zero weight)")]
     NoData,
@@ -117,4 +122,16 @@ pub enum ShapeMismatch {
         /// The data's.
         data: usize,
     },
+}
+
+/// `[[a, b], [c, d]]` with three significant digits.
+fn rows(dim: &usize, v: &[f64]) -> String {
+    let rows: Vec<String> = v
+        .chunks((*dim).max(1))
+        .map(|r| {
+            let r: Vec<String> = r.iter().map(|x| format!("{x:.3e}")).collect();
+            format!("[{}]", r.join(", "))
+        })
+        .collect();
+    format!("[{}]", rows.join(", "))
 }

@@ -68,19 +68,20 @@ impl Gaussian {
             return Err(HmmError::NotFinite("Gaussian mean or covariance"));
         }
         let sym = (&cov + cov.transpose()) * 0.5;
-        let chol = sym
-            .clone()
-            .cholesky()
-            .ok_or_else(|| HmmError::NotPositiveDefinite(format!("{sym:.3e}")))?;
+        let not_pd = || HmmError::NotPositiveDefinite {
+            dim: d,
+            covariance: row_major(&sym),
+        };
+        let chol = sym.clone().cholesky().ok_or_else(not_pd)?;
         let l = chol.l();
         let u = l
             .clone()
             .solve_lower_triangular(&DMatrix::identity(d, d))
-            .ok_or_else(|| HmmError::NotPositiveDefinite(format!("{sym:.3e}")))?;
+            .ok_or_else(not_pd)?;
         let log_det_u: f64 = (0..d).map(|i| u[(i, i)].ln()).sum();
         let log_norm = -0.5 * d as f64 * LN_2PI + log_det_u;
         if !log_norm.is_finite() {
-            return Err(HmmError::NotPositiveDefinite(format!("{sym:.3e}")));
+            return Err(not_pd());
         }
         Ok(Gaussian {
             mean,
@@ -204,7 +205,7 @@ mod tests {
         let cov = DMatrix::from_row_slice(2, 2, &[1.0, 1.0, 1.0, 1.0]);
         assert!(matches!(
             Gaussian::new(vec![0.0, 0.0], cov),
-            Err(HmmError::NotPositiveDefinite(_))
+            Err(HmmError::NotPositiveDefinite { dim: 2, .. })
         ));
     }
 }
