@@ -89,14 +89,24 @@ pub struct Memory {
 #[derive(Debug, thiserror::Error)]
 pub enum MemoryError {
     /// Reading or writing failed.
-    #[error("{path}: {source}")]
+    #[error("{path}")]
     Io {
         /// The file.
         path: PathBuf,
         /// Why.
+        #[source]
         source: std::io::Error,
     },
-    /// Not a marionette memory file at all.
+    /// Not JSON, so not a marionette memory file at all.
+    #[error("{path}: not a marionette memory file (not JSON)")]
+    NotJson {
+        /// The file.
+        path: PathBuf,
+        /// Where the JSON parser stopped.
+        #[source]
+        source: serde_json::Error,
+    },
+    /// JSON, but not a marionette memory file.
     #[error("{path}: not a marionette memory file ({why})")]
     Foreign {
         /// The file.
@@ -114,13 +124,23 @@ pub enum MemoryError {
         /// Ours.
         expected: u64,
     },
-    /// The right kind of file, but damaged.
+    /// The right kind of file, but damaged: its cross-references or checksum do not hold.
     #[error("{path}: corrupt memory file: {why}")]
     Corrupt {
         /// The file.
         path: PathBuf,
         /// What is wrong.
         why: String,
+    },
+    /// The right kind of file, but its JSON does not read as a memory (cut short, or a model that fails
+    /// its own checks).
+    #[error("{path}: corrupt memory file")]
+    CorruptJson {
+        /// The file.
+        path: PathBuf,
+        /// What the parser or the model's check said.
+        #[source]
+        source: serde_json::Error,
     },
 }
 
@@ -252,17 +272,11 @@ impl Memory {
         let p = || path.to_path_buf();
         // `save` writes the format first, so a damaged file of ours still shows it in its first bytes.
         let ours = bytes.starts_with(format!("{{\"format\":\"{FORMAT}\"").as_bytes());
-        let header: Header = serde_json::from_slice(bytes).map_err(|e| {
+        let header: Header = serde_json::from_slice(bytes).map_err(|source| {
             if ours {
-                MemoryError::Corrupt {
-                    path: p(),
-                    why: e.to_string(),
-                }
+                MemoryError::CorruptJson { path: p(), source }
             } else {
-                MemoryError::Foreign {
-                    path: p(),
-                    why: format!("not JSON: {e}"),
-                }
+                MemoryError::NotJson { path: p(), source }
             }
         })?;
         if header.format.as_deref() != Some(FORMAT) {
@@ -288,10 +302,8 @@ impl Memory {
                 })
             }
         }
-        let file: FileIn = serde_json::from_slice(bytes).map_err(|e| MemoryError::Corrupt {
-            path: p(),
-            why: e.to_string(),
-        })?;
+        let file: FileIn = serde_json::from_slice(bytes)
+            .map_err(|source| MemoryError::CorruptJson { path: p(), source })?;
         let sum = checksum(&file.memory);
         if sum != file.checksum {
             return Err(MemoryError::Corrupt {
@@ -299,11 +311,8 @@ impl Memory {
                 why: format!("checksum {sum} does not match the stored {}", file.checksum),
             });
         }
-        let mem: Memory =
-            serde_json::from_value(file.memory).map_err(|e| MemoryError::Corrupt {
-                path: p(),
-                why: e.to_string(),
-            })?;
+        let mem: Memory = serde_json::from_value(file.memory)
+            .map_err(|source| MemoryError::CorruptJson { path: p(), source })?;
         mem.check()
             .map_err(|why| MemoryError::Corrupt { path: p(), why })?;
         Ok(mem)

@@ -160,11 +160,22 @@ fn memory_saves_and_loads_and_refuses_foreign_or_damaged_files() {
     for (want, body) in cases {
         let p = dir.path().join("bad.json");
         std::fs::write(&p, body).unwrap();
-        let e = Memory::load(&p).unwrap_err().to_string();
+        let e = chain(&Memory::load(&p).unwrap_err());
         assert!(e.contains(want) && e.contains("bad.json"), "{want}: {e}");
     }
     // The good file is untouched by the failed loads.
     assert_eq!(Memory::load(&path).unwrap(), mem);
+}
+
+/// An error and its causes, as the command line prints them.
+fn chain(e: &dyn std::error::Error) -> String {
+    let mut s = e.to_string();
+    let mut cause = e.source();
+    while let Some(c) = cause {
+        s += &format!(": {c}");
+        cause = c.source();
+    }
+    s
 }
 
 /// Edits that keep the checksum right (as a tool rewriting the file would) still meet the models' own
@@ -198,7 +209,7 @@ fn a_memory_whose_models_fail_their_own_checks_is_refused_by_name() {
         edit(&mut v);
         let p = dir.path().join("edited.json");
         std::fs::write(&p, Memory::file_bytes(&v)).unwrap();
-        let e = Memory::load(&p).unwrap_err().to_string();
+        let e = chain(&Memory::load(&p).unwrap_err());
         assert!(
             e.contains("corrupt memory file") && e.contains(want) && e.contains("edited.json"),
             "{want}: {e}"
