@@ -100,6 +100,12 @@ pub fn run_eval(a: EvalArgs) -> Result<()> {
     let demos = data::load(&a.data)?;
     let (learner, features) = a.learn.configs()?;
     features.check(&a.data, &demos)?;
+    if let Some(p) = a.teacher_error {
+        anyhow::ensure!(
+            (0.0..=1.0).contains(&p),
+            "--teacher-error must be a probability in [0, 1], got {p}"
+        );
+    }
     // Before the work: an --out that cannot be a folder, or holds files that are not eval's own, fails
     // now, not after the evaluation.
     eval::prepare_dir(&a.out)?;
@@ -112,12 +118,6 @@ pub fn run_eval(a: EvalArgs) -> Result<()> {
     };
     for name in files {
         outputs.claim(&a.out.join(name))?;
-    }
-    if let Some(p) = a.teacher_error {
-        anyhow::ensure!(
-            (0.0..=1.0).contains(&p),
-            "--teacher-error must be a probability in [0, 1], got {p}"
-        );
     }
     let threads = a
         .threads
