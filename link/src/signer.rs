@@ -76,8 +76,8 @@ pub enum KeyFileError {
         source: io::Error,
     },
     /// The operating system gave no random bytes.
-    #[error("the operating system's random number generator failed: {0}")]
-    Random(String),
+    #[error("the operating system's random number generator failed")]
+    Random(#[source] getrandom::Error),
     /// The counters are used up (a device's mark near 2^64).
     #[error("the counter cannot grow past {0}")]
     Exhausted(u64),
@@ -98,7 +98,7 @@ pub fn read_key(path: &Path) -> Result<Key, KeyFileError> {
 /// Makes a new random key and writes it to `path` (mode 0600); refuses when `path` exists.
 pub fn write_new_key(path: &Path) -> Result<Key, KeyFileError> {
     let mut bytes = [0u8; KEY_LEN];
-    getrandom::fill(&mut bytes).map_err(|e| KeyFileError::Random(e.to_string()))?;
+    getrandom::fill(&mut bytes).map_err(KeyFileError::Random)?;
     let key = Key::from_bytes(bytes);
     let mut file = OpenOptions::new()
         .write(true)

@@ -30,6 +30,23 @@ pub struct VideoError {
     pub frame: Option<usize>,
     /// What is wrong.
     pub what: String,
+    /// The error underneath, when another layer found it (the OS, the PNG codec).
+    #[source]
+    pub source: Option<Box<VideoCause>>,
+}
+
+/// The error underneath a [`VideoError`].
+#[derive(Debug, thiserror::Error)]
+pub enum VideoCause {
+    /// The OS could not read or write.
+    #[error(transparent)]
+    Io(#[from] std::io::Error),
+    /// The PNG decoder refused the frame.
+    #[error(transparent)]
+    PngDecoding(#[from] png::DecodingError),
+    /// The PNG encoder failed.
+    #[error(transparent)]
+    PngEncoding(#[from] png::EncodingError),
 }
 
 impl VideoError {
@@ -38,6 +55,20 @@ impl VideoError {
             path: path.to_path_buf(),
             frame,
             what: what.into(),
+            source: None,
+        }
+    }
+
+    /// What is wrong, and the error underneath that says why.
+    pub(crate) fn caused(
+        path: &Path,
+        frame: Option<usize>,
+        what: &str,
+        cause: impl Into<VideoCause>,
+    ) -> Self {
+        VideoError {
+            source: Some(Box::new(cause.into())),
+            ..Self::new(path, frame, what)
         }
     }
 }

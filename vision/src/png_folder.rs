@@ -25,11 +25,11 @@ impl PngFolder {
             ));
         }
         let entries =
-            std::fs::read_dir(dir).map_err(|e| VideoError::new(dir, None, e.to_string()))?;
+            std::fs::read_dir(dir).map_err(|e| VideoError::caused(dir, None, "listing", e))?;
         let mut files = Vec::new();
         for e in entries {
             let p = e
-                .map_err(|e| VideoError::new(dir, None, e.to_string()))?
+                .map_err(|e| VideoError::caused(dir, None, "listing", e))?
                 .path();
             if p.extension().is_some_and(|x| x.eq_ignore_ascii_case("png")) {
                 let stem = p
@@ -100,7 +100,7 @@ impl VideoSource for PngFolder {
 
 /// Decodes one PNG file (any bit depth and colour type) to 8-bit RGB.
 pub fn read_png(path: &Path, index: usize) -> Result<Frame, VideoError> {
-    let file = File::open(path).map_err(|e| VideoError::new(path, Some(index), e.to_string()))?;
+    let file = File::open(path).map_err(|e| VideoError::caused(path, Some(index), "opening", e))?;
     decode_png(path, index, BufReader::new(file))
 }
 
@@ -113,7 +113,9 @@ pub fn decode_png(
     let err = |what: String| VideoError::new(path, Some(index), what);
     let mut dec = png::Decoder::new(input);
     dec.set_transformations(png::Transformations::normalize_to_color8());
-    let mut reader = dec.read_info().map_err(|e| err(e.to_string()))?;
+    let mut reader = dec
+        .read_info()
+        .map_err(|e| VideoError::caused(path, Some(index), "not a PNG frame", e))?;
     let (w, h) = (reader.info().width as usize, reader.info().height as usize);
     super::frame::check_frame_size(w, h).map_err(err)?;
     let size = reader
@@ -122,7 +124,7 @@ pub fn decode_png(
     let mut buf = vec![0; size];
     let out = reader
         .next_frame(&mut buf)
-        .map_err(|e| err(e.to_string()))?;
+        .map_err(|e| VideoError::caused(path, Some(index), "decoding the PNG frame", e))?;
     let (w, h) = (out.width as usize, out.height as usize);
     let ch = match out.color_type {
         png::ColorType::Grayscale => 1,
@@ -150,7 +152,7 @@ pub fn decode_png(
 /// Writes an interleaved RGB image as an 8-bit PNG (used by tests and for inspecting renders).
 pub fn write_png(path: &Path, width: usize, height: usize, rgb: &[u8]) -> Result<(), VideoError> {
     let bytes = encode_png(path, width, height, rgb)?;
-    std::fs::write(path, bytes).map_err(|e| VideoError::new(path, None, e.to_string()))
+    std::fs::write(path, bytes).map_err(|e| VideoError::caused(path, None, "writing", e))
 }
 
 /// Encodes an interleaved RGB image as an 8-bit PNG's bytes (`path` names it in errors), for a caller
@@ -161,14 +163,14 @@ pub fn encode_png(
     height: usize,
     rgb: &[u8],
 ) -> Result<Vec<u8>, VideoError> {
-    let err = |what: String| VideoError::new(path, None, what);
+    let err = |e: png::EncodingError| VideoError::caused(path, None, "encoding a PNG", e);
     let mut out = Vec::new();
     let mut enc = png::Encoder::new(&mut out, width as u32, height as u32);
     enc.set_color(png::ColorType::Rgb);
     enc.set_depth(png::BitDepth::Eight);
-    let mut w = enc.write_header().map_err(|e| err(e.to_string()))?;
-    w.write_image_data(rgb).map_err(|e| err(e.to_string()))?;
-    w.finish().map_err(|e| err(e.to_string()))?;
+    let mut w = enc.write_header().map_err(err)?;
+    w.write_image_data(rgb).map_err(err)?;
+    w.finish().map_err(err)?;
     Ok(out)
 }
 

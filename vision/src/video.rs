@@ -18,7 +18,7 @@ pub fn open(path: &Path, png_fps: f64) -> Result<Box<dyn VideoSource>, VideoErro
     if path.is_dir() {
         Ok(Box::new(PngFolder::open(path, png_fps)?))
     } else {
-        let f = File::open(path).map_err(|e| VideoError::new(path, None, e.to_string()))?;
+        let f = File::open(path).map_err(|e| VideoError::caused(path, None, "opening", e))?;
         Ok(Box::new(Y4mReader::new(path, BufReader::new(f))?))
     }
 }
@@ -55,7 +55,7 @@ impl<R: BufRead> Y4mReader<R> {
         let mut line = Vec::new();
         input
             .read_until(b'\n', &mut line)
-            .map_err(|e| err(e.to_string()))?;
+            .map_err(|e| VideoError::caused(path, None, "reading the header", e))?;
         if line.last() != Some(&b'\n') {
             return Err(err("not a YUV4MPEG2 file: no complete header line".into()));
         }
@@ -124,7 +124,7 @@ impl<R: BufRead> Y4mReader<R> {
         let got = (&mut self.input)
             .take(len as u64)
             .read_to_end(buf)
-            .map_err(|e| VideoError::new(&self.path, Some(self.frame), e.to_string()))?;
+            .map_err(|e| VideoError::caused(&self.path, Some(self.frame), "reading", e))?;
         if got < len {
             return Err(VideoError::new(
                 &self.path,
@@ -146,7 +146,7 @@ impl<R: BufRead> VideoSource for Y4mReader<R> {
         let n = self
             .input
             .read_until(b'\n', &mut self.line)
-            .map_err(|e| VideoError::new(&self.path, Some(self.frame), e.to_string()))?;
+            .map_err(|e| VideoError::caused(&self.path, Some(self.frame), "reading", e))?;
         if n == 0 {
             return Ok(false);
         }

@@ -9,7 +9,7 @@ use super::{DataError, Demo, Point};
 pub fn parse(path: &Path, id: &str, text: &str) -> Result<Demo, DataError> {
     let text = text.strip_prefix('\u{feff}').unwrap_or(text);
     let doc = roxmltree::Document::parse(text)
-        .map_err(|e| DataError::new(path, Some(e.pos().row as usize), e.to_string()))?;
+        .map_err(|e| DataError::caused(path, Some(e.pos().row as usize), "not XML", e))?;
     let root = doc.root_element();
     let line_of = |n: roxmltree::Node| Some(doc.text_pos_at(n.range().start).row as usize);
     if root.tag_name().name() != "Gesture" {
@@ -78,7 +78,7 @@ pub fn parse(path: &Path, id: &str, text: &str) -> Result<Demo, DataError> {
 /// Every `*.xml` below `dir`, following symbolic links to folders but never into a folder it is already
 /// inside (a link back up would recurse for ever).
 fn collect(dir: &Path, within: &mut Vec<PathBuf>, out: &mut Vec<PathBuf>) -> Result<(), DataError> {
-    let real = fs::canonicalize(dir).map_err(|e| DataError::new(dir, None, e.to_string()))?;
+    let real = fs::canonicalize(dir).map_err(|e| DataError::caused(dir, None, "resolving", e))?;
     if let Some(outer) = within.iter().find(|w| **w == real) {
         return Err(DataError::new(
             dir,
@@ -90,10 +90,10 @@ fn collect(dir: &Path, within: &mut Vec<PathBuf>, out: &mut Vec<PathBuf>) -> Res
         ));
     }
     within.push(real);
-    let entries = fs::read_dir(dir).map_err(|e| DataError::new(dir, None, e.to_string()))?;
+    let entries = fs::read_dir(dir).map_err(|e| DataError::caused(dir, None, "listing", e))?;
     for entry in entries {
         let p = entry
-            .map_err(|e| DataError::new(dir, None, e.to_string()))?
+            .map_err(|e| DataError::caused(dir, None, "listing", e))?
             .path();
         if p.is_dir() {
             collect(&p, within, out)?;
@@ -122,7 +122,8 @@ pub fn load_dir(dir: &Path) -> Result<Vec<Demo>, DataError> {
     files
         .iter()
         .map(|f| {
-            let text = fs::read_to_string(f).map_err(|e| DataError::new(f, None, e.to_string()))?;
+            let text =
+                fs::read_to_string(f).map_err(|e| DataError::caused(f, None, "reading", e))?;
             let rel = f.strip_prefix(dir).unwrap_or(f).with_extension("");
             let id = rel
                 .components()

@@ -31,7 +31,7 @@ pub fn parse(path: &Path, text: &str) -> Result<Vec<Demo>, DataError> {
             continue;
         }
         let l: Line = serde_json::from_str(raw)
-            .map_err(|e| DataError::new(path, Some(line_no), e.to_string()))?;
+            .map_err(|e| DataError::caused(path, Some(line_no), "not a demonstration", e))?;
         let demo = Demo {
             concept: l.concept.unwrap_or_else(|| l.label.clone()),
             id: l.id,
@@ -58,7 +58,7 @@ pub fn parse(path: &Path, text: &str) -> Result<Vec<Demo>, DataError> {
 
 /// Reads a JSON Lines file.
 pub fn load(path: &Path) -> Result<Vec<Demo>, DataError> {
-    let text = fs::read_to_string(path).map_err(|e| DataError::new(path, None, e.to_string()))?;
+    let text = fs::read_to_string(path).map_err(|e| DataError::caused(path, None, "reading", e))?;
     parse(path, &text)
 }
 
@@ -67,10 +67,10 @@ pub fn save(path: &Path, demos: &[Demo]) -> Result<(), DataError> {
     let mut out = Vec::new();
     for d in demos {
         serde_json::to_writer(&mut out, d)
-            .map_err(|e| DataError::new(path, None, e.to_string()))?;
+            .map_err(|e| DataError::caused(path, None, "encoding a demonstration", e))?;
         out.push(b'\n');
     }
-    crate::fsutil::write_atomic(path, &out).map_err(|e| DataError::new(path, None, e.to_string()))
+    crate::fsutil::write_atomic(path, &out).map_err(|e| DataError::caused(path, None, "writing", e))
 }
 
 #[cfg(test)]
@@ -112,7 +112,11 @@ mod tests {
         for (text, line, what) in cases {
             let e = parse(Path::new("demos.jsonl"), text).unwrap_err();
             assert_eq!(e.line, Some(line), "{e}");
-            let msg = e.to_string();
+            // The message with its cause (the JSON parser's), as the command line prints it.
+            let msg = match std::error::Error::source(&e) {
+                Some(cause) => format!("{e}: {cause}"),
+                None => e.to_string(),
+            };
             assert!(
                 msg.starts_with(&format!("demos.jsonl:{line}: ")) && msg.contains(what),
                 "{msg}"

@@ -23,6 +23,23 @@ pub struct DataError {
     pub line: Option<usize>,
     /// What is wrong.
     pub what: String,
+    /// The error underneath, when another layer found it (the OS, the JSON or XML parser).
+    #[source]
+    pub source: Option<Box<DataCause>>,
+}
+
+/// The error underneath a [`DataError`].
+#[derive(Debug, thiserror::Error)]
+pub enum DataCause {
+    /// The OS could not read or write the file.
+    #[error(transparent)]
+    Io(#[from] std::io::Error),
+    /// Not JSON of a demonstration.
+    #[error(transparent)]
+    Json(#[from] serde_json::Error),
+    /// Not well-formed XML.
+    #[error(transparent)]
+    Xml(#[from] roxmltree::Error),
 }
 
 impl DataError {
@@ -31,6 +48,20 @@ impl DataError {
             path: path.to_path_buf(),
             line,
             what: what.into(),
+            source: None,
+        }
+    }
+
+    /// What is wrong, and the error underneath that says why.
+    pub(crate) fn caused(
+        path: &Path,
+        line: Option<usize>,
+        what: &str,
+        cause: impl Into<DataCause>,
+    ) -> Self {
+        DataError {
+            source: Some(Box::new(cause.into())),
+            ..Self::new(path, line, what)
         }
     }
 }

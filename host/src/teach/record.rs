@@ -18,6 +18,23 @@ pub struct RecordError {
     pub path: PathBuf,
     /// What is wrong.
     pub why: String,
+    /// The error underneath, when another layer found it.
+    #[source]
+    pub source: Option<RecordCause>,
+}
+
+/// The error underneath a [`RecordError`].
+#[derive(Debug, thiserror::Error)]
+pub enum RecordCause {
+    /// The OS could not read or write the file.
+    #[error(transparent)]
+    Io(#[from] std::io::Error),
+    /// What the file holds is not demonstrations.
+    #[error(transparent)]
+    Data(#[from] Box<crate::data::DataError>),
+    /// A demonstration could not be encoded.
+    #[error(transparent)]
+    Json(#[from] serde_json::Error),
 }
 
 /// An open recording.
@@ -34,11 +51,17 @@ impl Recording {
         let err = |why: String| RecordError {
             path: path.into(),
             why,
+            source: None,
+        };
+        let caused = |why: &str, cause: RecordCause| RecordError {
+            path: path.into(),
+            why: why.into(),
+            source: Some(cause),
         };
         let bytes = match std::fs::read(path) {
             Ok(b) => b,
             Err(e) if e.kind() == std::io::ErrorKind::NotFound => Vec::new(),
-            Err(e) => return Err(err(e.to_string())),
+            Err(e) => return Err(caused("reading", e.into())),
         };
         let whole = bytes.iter().rposition(|&b| b == b'\n').map_or(0, |i| i + 1);
         let tail = bytes[whole..].trim_ascii();
@@ -50,7 +73,7 @@ impl Recording {
             let text = std::str::from_utf8(kept)
                 .map_err(|_| err("not a recording: not UTF-8 text".into()))?;
             jsonl::parse(path, text)
-                .map_err(|e| err(format!("not a recording of demonstrations ({e})")))?
+                .map_err(|e| caused("not a recording of demonstrations", Box::new(e).into()))?
                 .into_iter()
                 .map(|d| d.id)
                 .collect()
@@ -60,7 +83,7 @@ impl Recording {
                 .write(true)
                 .open(path)
                 .and_then(|f| f.set_len(whole as u64).and_then(|()| f.sync_data()))
-                .map_err(|e| err(e.to_string()))?;
+                .map_err(|e| caused("cutting a crash's half-written line", e.into()))?;
         }
         Ok(Recording {
             path: path.into(),
@@ -77,6 +100,16 @@ impl Recording {
         RecordError {
             path: self.path.clone(),
             why: why.into(),
+            source: None,
+        }
+    }
+
+    fn caused(&self, why: &str) -> impl Fn(std::io::Error) -> RecordError + '_ {
+        let why = why.to_string();
+        move |e| RecordError {
+            path: self.path.clone(),
+            why: why.clone(),
+            source: Some(e.into()),
         }
     }
 
@@ -85,27 +118,30 @@ impl Recording {
         if self.ids.contains(&demo.id) {
             return Err(self.err(format!("already holds a demo {:?}", demo.id)));
         }
-        let mut line = serde_json::to_vec(demo).map_err(|e| self.err(e.to_string()))?;
+        let mut line = serde_json::to_vec(demo).map_err(|e| RecordError {
+            source: Some(e.into()),
+            ..self.err("encoding the demonstration")
+        })?;
         line.push(b'\n');
         let mut f = OpenOptions::new()
             .create(true)
             .append(true)
             .open(&self.path)
-            .map_err(|e| self.err(e.to_string()))?;
+            .map_err(self.caused("opening"))?;
         // A line cut by a crash is completed by a newline first, so this one stays readable.
-        let len = f.metadata().map_err(|e| self.err(e.to_string()))?.len();
+        let len = f.metadata().map_err(self.caused("reading"))?.len();
         if len > 0 && self.last_byte()? != Some(b'\n') {
             line.insert(0, b'\n');
         }
         f.write_all(&line)
             .and_then(|()| f.sync_data())
-            .map_err(|e| self.err(e.to_string()))?;
+            .map_err(self.caused("appending"))?;
         self.ids.insert(demo.id.clone());
         Ok(())
     }
 
     fn last_byte(&self) -> Result<Option<u8>, RecordError> {
-        let bytes = std::fs::read(&self.path).map_err(|e| self.err(e.to_string()))?;
+        let bytes = std::fs::read(&self.path).map_err(self.caused("reading"))?;
         Ok(bytes.last().copied())
     }
 
@@ -114,7 +150,7 @@ impl Recording {
         let bytes = match std::fs::read(&self.path) {
             Ok(b) => b,
             Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(None),
-            Err(e) => return Err(self.err(e.to_string())),
+            Err(e) => return Err(self.caused("reading")(e)),
         };
         let body = bytes.trim_ascii_end();
         if body.is_empty() {
@@ -141,10 +177,10 @@ impl Recording {
             let f = OpenOptions::new()
                 .write(true)
                 .open(&self.path)
-                .map_err(|e| self.err(e.to_string()))?;
+                .map_err(self.caused("opening"))?;
             f.set_len(start as u64)
                 .and_then(|()| f.sync_data())
-                .map_err(|e| self.err(e.to_string()))?;
+                .map_err(self.caused("removing the last line"))?;
             self.ids.remove(id);
         }
         Ok(())
