@@ -53,6 +53,14 @@ pub fn run_web(a: &WebArgs) -> Result<()> {
         a.subject
     );
     let (learner, features) = a.learn.configs()?;
+    // The memory, its journal and the recording are updated in place: never one another, never through
+    // a symbolic link, never a device node.
+    let mut outputs = marionette_host::fsutil::Outputs::new("web", false);
+    outputs.claim_in_place(&a.memory)?;
+    outputs.claim_in_place(&marionette_host::teach::Journal::path_for(&a.memory))?;
+    if let Some(r) = &a.record {
+        outputs.claim_in_place(r)?;
+    }
     let memory = open_memory(&a.memory, &learner, a.seed)?;
     let recording = a.record.as_deref().map(Recording::open).transpose()?;
     let mut robot = DeviceRobot::new(a.link.connect()?);
