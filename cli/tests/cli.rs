@@ -270,7 +270,8 @@ fn bad_input_gets_an_error_naming_the_file_line_or_argument() {
         ),
     ];
     for (args, want) in cases {
-        let out = bin().args(&args).output().unwrap();
+        // In the temporary folder: a refused eval leaves its claimed out/eval there, not in the crate.
+        let out = bin().args(&args).current_dir(dir.path()).output().unwrap();
         let err = String::from_utf8_lossy(&out.stderr);
         assert_eq!(out.status.code(), Some(1), "{args:?}: {err}");
         assert!(err.contains(&want), "{args:?}: expected {want:?} in {err}");
