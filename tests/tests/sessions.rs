@@ -29,7 +29,9 @@ fn teach_and_recall(can: bool) {
     let port = port.display().to_string();
     let memory = dir.path().join("memory.json");
     ok(
-        teach(&port, can, &train, &memory, fold, &[])
+        // The device recognises by the paper's rule (best prototype first) until the model table carries
+        // the memory's rule, so the host side of this comparison learns with the paper's rules too.
+        teach(&port, can, &train, &memory, fold, &["--rules", "paper"])
             .env("MARIONETTE_KEY", &sim.key)
             .output()
             .unwrap(),
@@ -66,7 +68,7 @@ fn teach_and_recall(can: bool) {
     let cfg = EvalConfig {
         folds: 5,
         seed: 1,
-        learner: LearnerConfig::default(),
+        learner: LearnerConfig::paper(),
         features: feats,
         orders: 1,
         teacher_error: None,
