@@ -97,3 +97,12 @@ impl core::fmt::Display for FlashError {
         }
     }
 }
+
+/// Where one slot lives in the flash.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Slot {
+    /// First byte (a multiple of the erase size).
+    pub base: usize,
+    /// Size in bytes (a multiple of the erase size).
+    pub size: usize,
+}

@@ -28,8 +28,7 @@
 use marionette_protocol::auth::{Key, KEY_LEN};
 use marionette_protocol::crc32;
 
-use crate::hal::{Flash, FlashError};
-use crate::storage::Slot;
+use crate::hal::{Flash, FlashError, Slot};
 
 /// Bytes of one record.
 pub const RECORD_LEN: usize = 64;

@@ -30,6 +30,8 @@
 use marionette_protocol::table::{ModelTable, MotorTable, TableError};
 use marionette_protocol::{crc32, crc32_digest, ActiveTable, TableKind, WireError};
 
+// A slot is a region of the flash (hal.rs), so the key store takes it without importing storage.
+pub use crate::hal::Slot;
 use crate::hal::{Flash, FlashError};
 use crate::keystore::KeyStore;
 
@@ -37,15 +39,6 @@ use crate::keystore::KeyStore;
 pub const SLOT_HEADER: usize = 32;
 const SLOT_MAGIC: [u8; 4] = *b"MSLT";
 const SLOT_VERSION: u16 = 1;
-
-/// Where one slot lives in the flash.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub struct Slot {
-    /// First byte (a multiple of the erase size).
-    pub base: usize,
-    /// Size in bytes (a multiple of the erase size).
-    pub size: usize,
-}
 
 /// Where the four table slots and the two key store regions live.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
