@@ -55,6 +55,18 @@ for t in $("$bin" --list); do
     fi
 done
 if [ "$crashed" = 1 ]; then
+    # A CI log is often all there is of a finding: print each crash's panic and its bytes (base64), so it can
+    # be reproduced with `base64 -d > f && cargo run --release -p marionette-fuzz --bin fuzz-replay -- TARGET f`.
+    for dir in "$findings"/*/; do
+        t="$(basename "$dir")"
+        for f in "$dir"id:*; do
+            echo "--- $t: $(basename "$f")" >&2
+            cargo run --release -q -p marionette-fuzz --bin fuzz-replay -- "$t" "$f" 2>&1 \
+                | grep -A 3 -m 1 "panicked at" >&2 || true
+            head -c 4096 "$f" | base64 -w 0 >&2
+            echo >&2
+        done
+    done
     echo "fuzz: crashes found; the inputs are in $findings/" >&2
     exit 1
 fi

@@ -76,7 +76,7 @@ fn check_decoded(packet: &[u8]) {
         if let Ok(n) = encode_packet(Header::request(h.tag), &req, &mut buf) {
             let (_, again) = decode_packet::<Request>(&buf[..n], Direction::Request)
                 .expect("a re-encoded request decodes");
-            assert_eq!(again, req);
+            assert_same_encoding(Header::request(h.tag), &again, &buf[..n]);
         }
     }
     if let Ok((h, resp)) = decode_packet::<Response>(packet, Direction::Response) {
@@ -84,10 +84,23 @@ fn check_decoded(packet: &[u8]) {
         if let Ok(n) = encode_packet(Header::response(h.tag), &resp, &mut buf) {
             let (_, again) = decode_packet::<Response>(&buf[..n], Direction::Response)
                 .expect("a re-encoded response decodes");
-            assert_eq!(again, resp);
+            assert_same_encoding(Header::response(h.tag), &again, &buf[..n]);
         }
     }
     let _ = check_packet(packet, Direction::Request);
+}
+
+/// A decoded message encodes again to the same bytes. Compared as bytes, not with `==`: a feature value or
+/// score may be a NaN, which round-trips bit for bit but is never equal to itself.
+fn assert_same_encoding<M: serde::Serialize>(header: Header, message: &M, encoded: &[u8]) {
+    let mut buf = [0u8; 2048];
+    let n = encode_packet(header, message, &mut buf)
+        .expect("a message that encoded once encodes again");
+    assert_eq!(
+        &buf[..n],
+        encoded,
+        "a message changed through decoding and encoding"
+    );
 }
 
 fn isotp_config(b: u8) -> IsoTpConfig {

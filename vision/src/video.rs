@@ -59,8 +59,11 @@ impl<R: BufRead> Y4mReader<R> {
         if line.last() != Some(&b'\n') {
             return Err(err("not a YUV4MPEG2 file: no complete header line".into()));
         }
+        // ASCII, not merely UTF-8: the tags below are split after their first byte.
         let text = std::str::from_utf8(&line[..line.len() - 1])
-            .map_err(|_| err("header is not ASCII".into()))?;
+            .ok()
+            .filter(|t| t.is_ascii())
+            .ok_or_else(|| err("header is not ASCII".into()))?;
         let mut fields = text.split(' ');
         if fields.next() != Some("YUV4MPEG2") {
             return Err(err(
@@ -294,6 +297,16 @@ mod tests {
                 "{e}"
             );
         }
+    }
+
+    /// A header that is UTF-8 but not ASCII is refused, not split inside a character.
+    #[test]
+    fn a_y4m_header_with_a_non_ascii_tag_is_refused_as_not_ascii() {
+        let e = open("YUV4MPEG2 \u{e9}x W2 H2 F1:1\n".as_bytes())
+            .err()
+            .expect("refused")
+            .to_string();
+        assert!(e.starts_with("v.y4m: ") && e.contains("not ASCII"), "{e}");
     }
 
     /// A frame the header allows but the file does not hold fails as truncated, naming frame and plane.
