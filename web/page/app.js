@@ -271,6 +271,7 @@ function setPhase(phase) {
     busy: "The robot is thinking…",
     judge: "Does the robot's guess mean what you drew? Yes or No (keys Y / N).",
     name: "Name the new concept.",
+    stopped: "The session stopped (see below); the server ends. Start it again with --resume to go on.",
   }[phase];
   if (phase === "name") $("name").focus();
 }
@@ -327,6 +328,12 @@ function handle(m) {
       showMemory(m);
       break;
     case "notice":
+      $("notice").textContent = m.text;
+      break;
+    case "failed":
+      // Kept on the page after the server has gone: the person must see why the robot stopped.
+      stroke = null;
+      setPhase("stopped");
       $("notice").textContent = m.text;
       break;
   }

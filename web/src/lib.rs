@@ -34,6 +34,9 @@ pub use worker::WorkerConfig;
 /// The default address: loopback only.
 pub const DEFAULT_ADDR: &str = "127.0.0.1:8700";
 
+/// How long the server goes on after its session stopped, for the pages to get the reason.
+const FAILURE_GRACE: std::time::Duration = std::time::Duration::from_millis(500);
+
 /// Why the server stopped.
 #[derive(Debug, thiserror::Error)]
 pub enum WebError {
@@ -108,9 +111,15 @@ pub fn serve<R: Robot + Send + 'static>(
     let worker_cfg = cfg.worker.clone();
     let worker_out = outbox.clone();
     let worker = std::thread::spawn(move || {
-        let mut robot = robot;
-        let result = Session::open(&teach, Source::Live, memory, &mut robot, recording)
-            .and_then(|mut session| worker::run(&mut session, &inbox, &worker_out, &worker_cfg));
+        let result = run_session(
+            &teach,
+            memory,
+            robot,
+            recording,
+            &inbox,
+            &worker_out,
+            &worker_cfg,
+        );
         let _ = done_tx.send(());
         result
     });
@@ -131,7 +140,11 @@ pub fn serve<R: Robot + Send + 'static>(
         tokio::select! {
             r = axum::serve(listener, server::router(state)) => r.map_err(WebError::Serve).map(|()| false),
             _ = tokio::signal::ctrl_c() => Ok(false),
-            _ = done => Ok(true),
+            _ = done => {
+                // A failure was sent to the pages: let their sockets carry it before the server ends.
+                tokio::time::sleep(FAILURE_GRACE).await;
+                Ok(true)
+            }
         }
     })?;
     // Open sockets are not waited for.
@@ -145,4 +158,103 @@ pub fn serve<R: Robot + Send + 'static>(
     // Ctrl-C: the session's thread may be waiting for an answer that will not come; everything it did is
     // journaled, so the process ends with it.
     Ok(())
+}
+
+/// The session's thread: opens the session (which brings the device's tables in step with the memory) and
+/// runs it through the pages. A failure of either is told to every page (and to one opened later) as
+/// [`messages::ToPage::Failed`] before it is returned, so the person sees why the robot stopped.
+pub fn run_session<R: Robot>(
+    teach: &TeachConfig,
+    memory: Memory,
+    mut robot: R,
+    recording: Option<Recording>,
+    inbox: &mpsc::Receiver<messages::FromPage>,
+    out: &Outbox,
+    cfg: &WorkerConfig,
+) -> Result<(), SessionError> {
+    let result = Session::open(teach, Source::Live, memory, &mut robot, recording)
+        .and_then(|mut session| worker::run(&mut session, inbox, out, cfg));
+    if let Err(e) = &result {
+        out.send(messages::ToPage::Failed {
+            text: format!(
+                "the session stopped: {}. Everything taught before is journaled: start the server again with --resume",
+                with_causes(e)
+            ),
+        });
+    }
+    result
+}
+
+/// An error and its causes on one line (`a: b: c`), as the binary's log says them.
+fn with_causes(e: &dyn std::error::Error) -> String {
+    let mut s = e.to_string();
+    let mut cause = e.source();
+    while let Some(c) = cause {
+        s.push_str(": ");
+        s.push_str(&c.to_string());
+        cause = c.source();
+    }
+    s
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use marionette_host::data::FeatureConfig;
+    use marionette_host::hmm::Sequence;
+    use marionette_host::learner::{ConceptId, LearnerConfig, ModelId};
+    use marionette_host::tables::TableBuildError;
+    use marionette_host::teach::{RobotError, Start};
+
+    /// A device that refuses the memory's tables.
+    struct Refusing;
+
+    impl Robot for Refusing {
+        fn score(&mut self, _: &Sequence) -> Result<Vec<(ModelId, f64)>, RobotError> {
+            Ok(Vec::new())
+        }
+        fn perform(&mut self, _: ConceptId) -> Result<bool, RobotError> {
+            Ok(false)
+        }
+        fn sync(&mut self, _: &Memory) -> Result<(), RobotError> {
+            Err(TableBuildError::TooManyPrototypes {
+                prototypes: 70,
+                max: 64,
+            }
+            .into())
+        }
+    }
+
+    #[test]
+    fn a_failed_session_is_told_to_the_pages_also_to_one_opened_later() {
+        let dir = tempfile::tempdir().unwrap();
+        let teach = TeachConfig {
+            data_name: marionette_host::teach::LIVE.into(),
+            features: FeatureConfig::default(),
+            memory_path: dir.path().join("m.json"),
+            start: Start::Fresh,
+        };
+        let out = Outbox::new();
+        let (open_page, _) = out.subscribe();
+        let (_tx, inbox) = mpsc::channel();
+        let cfg = WorkerConfig {
+            subject: "t".into(),
+            report_every: 4,
+            started: 0,
+        };
+        let memory = Memory::new(LearnerConfig::default(), 1);
+        let r = run_session(&teach, memory, Refusing, None, &inbox, &out, &cfg);
+        assert!(r.is_err());
+        let failed = |m: &messages::ToPage| match m {
+            messages::ToPage::Failed { text } => text.contains("64 models but the memory has 70"),
+            _ => false,
+        };
+        let mut open_page = open_page;
+        assert!(failed(&open_page.try_recv().unwrap()), "the open page");
+        let (_, present) = out.subscribe();
+        assert!(
+            present.iter().any(failed),
+            "a page opened later: {present:?}"
+        );
+    }
 }

@@ -154,6 +154,12 @@ pub enum ToPage {
         /// What.
         text: String,
     },
+    /// The session stopped on an error (the device, the memory, the journal...): the server ends too.
+    /// Everything taught before is journaled, so `--resume` goes on from there.
+    Failed {
+        /// The error and its causes, as the server's log says them.
+        text: String,
+    },
 }
 
 #[cfg(test)]

@@ -21,6 +21,7 @@ struct Present {
     memory: Option<ToPage>,
     state: Option<ToPage>,
     question: Option<ToPage>,
+    failed: Option<ToPage>,
 }
 
 impl Default for Outbox {
@@ -53,6 +54,7 @@ impl Outbox {
                     p.state = Some(m.clone());
                 }
                 ToPage::Guess { .. } | ToPage::AskName { .. } => p.question = Some(m.clone()),
+                ToPage::Failed { .. } => p.failed = Some(m.clone()),
                 _ => {}
             }
         }
@@ -65,7 +67,7 @@ impl Outbox {
         let p = self.present.lock().unwrap_or_else(|e| e.into_inner());
         // Subscribed under the lock: nothing sent in between is missed or doubled.
         let rx = self.sender.subscribe();
-        let present = [&p.hello, &p.memory, &p.state, &p.question]
+        let present = [&p.hello, &p.memory, &p.state, &p.question, &p.failed]
             .into_iter()
             .flatten()
             .cloned()
