@@ -8,8 +8,14 @@ event is dispatched when due and carries its time stamp (`Input.dispatchMouseEve
 page sees the events' times as a browser sees a pen's, however late the driver runs. It answers as the
 oracle teacher would, from each demonstration's `concept`: Yes when the robot's guess is named so, No
 otherwise, and types the `concept` as the name of a new concept (keys Y/N on even demonstrations, the
-buttons on odd ones). With --kill-at K it kills the server (SIGKILL) after the first answer about
-demonstration K, starts it again with --resume, reloads the page and goes on.
+buttons on odd ones). With --kill-at K it kills the server (SIGKILL) while demonstration K is being taught:
+when its first answer is No, once that answer is journaled (the next question has come), else with the
+first question still open; then it starts the server again with --resume, reloads the page, checks that the
+page is asked about demonstration K again, and goes on.
+
+Every wait is bounded (--wait-s): when the page hears nothing, or the server stops, it fails at once saying
+what it waited for, the last messages the page got and the end of the server's log. The server is stopped
+however the driver ends (and dies with it if the driver is killed).
 
 It writes --out, a JSON object: per demonstration the early guesses seen while it was drawn, the settled
 fraction, the time from pen-up to the first question (ms); the Host/Origin checks' answers; and takes a
@@ -18,6 +24,7 @@ screenshot (--screenshot) at demonstration --screenshot-at.
 
 import argparse
 import asyncio
+import ctypes
 import json
 import os
 import signal
@@ -27,6 +34,7 @@ import time
 import urllib.error
 import urllib.request
 
+from playwright.async_api import TimeoutError as PlaywrightTimeout
 from playwright.async_api import async_playwright
 
 CHROMIUM_FLAGS = [
@@ -40,6 +48,25 @@ CHROMIUM_FLAGS = [
 ]
 
 
+class SessionFailed(Exception):
+    """The browser session cannot go on: what it waited for, and what it saw."""
+
+
+def die_with_parent():
+    """In the server's child process: SIGKILL it when the driver dies (Linux), so that a killed driver
+    leaves no server behind."""
+    PR_SET_PDEATHSIG = 1
+    ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGKILL)
+
+
+def log_tail(args, lines=15):
+    try:
+        with open(args.server_log, errors="replace") as f:
+            return "".join(f.readlines()[-lines:])
+    except OSError as e:
+        return f"(no server log: {e})"
+
+
 def start_server(args, resume):
     cmd = [
         args.marionette, "web", "--port", args.port, "--memory", args.memory,
@@ -50,7 +77,8 @@ def start_server(args, resume):
         cmd += ["--record", args.record]
     if resume:
         cmd.append("--resume")
-    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=open(args.server_log, "ab"), text=True)
+    with open(args.server_log, "ab") as log:
+        proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=log, text=True, preexec_fn=die_with_parent)
     deadline = time.time() + 60
     while time.time() < deadline:
         line = proc.stdout.readline()
@@ -59,7 +87,20 @@ def start_server(args, resume):
         if "open http://" in line:
             return proc, line.split("open ", 1)[1].split()[0]
     proc.kill()
-    sys.exit(f"marionette web did not print its URL; see {args.server_log}")
+    proc.wait()
+    raise SessionFailed(f"marionette web{' --resume' if resume else ''} did not print its URL "
+                        f"(exit {proc.returncode}); its log ends:\n{log_tail(args)}")
+
+
+def stop_server(server):
+    if server is None or server.poll() is not None:
+        return
+    server.send_signal(signal.SIGINT)
+    try:
+        server.wait(timeout=20)
+    except subprocess.TimeoutExpired:
+        server.kill()
+        server.wait()
 
 
 def status_of(url, headers):
@@ -100,21 +141,54 @@ def events_of(points, rate):
 
 
 class Page:
-    def __init__(self, page, cdp):
-        self.page, self.cdp, self.seen = page, cdp, 0
+    def __init__(self, page, cdp, args):
+        self.page, self.cdp, self.args, self.seen = page, cdp, args, 0
+        self.server = None
 
-    async def messages(self, timeout_s=120):
-        """The messages that arrived since the last call (waits for at least one)."""
-        await self.page.wait_for_function(
-            "n => (window.marionetteMessages || []).length > n", arg=self.seen, timeout=timeout_s * 1000)
+    async def failure(self, what):
+        """Why waiting for `what` failed: the server's state, the page's connection and last messages, the
+        server's log."""
+        try:
+            conn = await self.page.evaluate("document.getElementById('conn').textContent")
+            last = await self.page.evaluate(
+                "() => (window.marionetteMessages || []).slice(-6).map(m => JSON.stringify(m).slice(0, 160))")
+        except Exception as e:  # the page itself is gone
+            conn, last = f"(page unreadable: {e})", []
+        server = "running" if self.server.poll() is None else f"exited with {self.server.returncode}"
+        return SessionFailed(
+            f"{what}: nothing came within {self.args.wait_s} s (server {server}; page {conn!r}); "
+            f"the page's last messages:\n  " + "\n  ".join(last) +
+            f"\nthe server's log ends:\n{log_tail(self.args)}")
+
+    async def wait_for(self, what, expression, arg):
+        """Waits, at most --wait-s and while the server runs, for `expression(arg)` to hold on the page."""
+        deadline = time.time() + self.args.wait_s
+        while True:
+            try:
+                await self.page.wait_for_function(expression, arg=arg, timeout=1000, polling=50)
+                return
+            except PlaywrightTimeout:
+                pass
+            if self.server.poll() is not None or time.time() > deadline:
+                raise await self.failure(what)
+
+    async def messages(self, what):
+        """The messages that arrived since the last call (waits for at least one). A session that failed
+        on the server's side ends the run with the server's words."""
+        await self.wait_for(what, "n => (window.marionetteMessages || []).length > n", self.seen)
         new = await self.page.evaluate("n => window.marionetteMessages.slice(n)", self.seen)
         self.seen += len(new)
+        for m in new:
+            if m["type"] == "failed":
+                raise SessionFailed(f"{what}: the server's session failed: {m['text']}\n"
+                                    f"the server's log ends:\n{log_tail(self.args)}")
         return new
 
-    async def wait_phase(self, phase):
-        await self.page.wait_for_function(
+    async def wait_phase(self, what, phase):
+        await self.wait_for(
+            what,
             "p => (window.marionetteMessages || []).filter(m => m.type === 'state').slice(-1)"
-            ".some(m => m.phase === p)", arg=phase, timeout=120_000)
+            ".some(m => m.phase === p)", phase)
 
     async def draw(self, events):
         """Dispatches `events` ([x, y, t_ms] in data pixels) at their times from now; returns the wall
@@ -159,71 +233,94 @@ async def answer(page, demo, i, m):
 async def run(args):
     demos = [json.loads(line) for line in open(args.demos)]
     report = {"demos": [], "origin": None}
-    server, url = start_server(args, resume=False)
-    report["origin"] = origin_checks(url)
-    async with async_playwright() as p:
-        browser = await p.chromium.launch(executable_path=args.chromium, args=CHROMIUM_FLAGS)
-        ctx = await browser.new_context(viewport={"width": 1440, "height": 820})
-        tab = await ctx.new_page()
-        await tab.goto(url)
-        page = Page(tab, await ctx.new_cdp_session(tab))
-        i = 0
-        while i < len(demos):
-            demo = demos[i]
-            rate = 3 if (args.odd_rate and i % 2 == 1) else 1
-            await page.wait_phase("draw")
-            page.seen = await tab.evaluate("window.marionetteMessages.length")
-            await page.draw(events_of(demo["points"], rate))
-            entry = {"id": demo["id"], "rate": rate, "early": [], "answers": [], "settled": None,
-                     "pen_up_to_question_ms": None}
-            killed = False
-            while True:
-                for m in await page.messages():
-                    if m["type"] == "early":
-                        entry["early"].append([m["frames"], m["name"], m.get("margin")])
-                    elif m["type"] == "stroke":
-                        entry["settled"] = m["settled"]
-                    elif m["type"] in ("guess", "ask_name"):
-                        if entry["pen_up_to_question_ms"] is None and not entry.get("resumed"):
-                            # On the page's clock: from its pen-up handler to the question's arrival.
-                            ups = await tab.evaluate("window.marionettePenUps")
-                            if ups:
-                                entry["pen_up_to_question_ms"] = m["received_at"] - ups[-1]
-                        if args.screenshot and i == args.screenshot_at and not entry["answers"]:
-                            await asyncio.sleep(0.4)  # the performance half drawn
-                            await tab.screenshot(path=args.screenshot)
-                        entry["answers"].append(await answer(page, demo, i, m))
-                        if i == args.kill_at and not killed:
-                            killed = True
-                            await asyncio.sleep(0.2)
-                            server.send_signal(signal.SIGKILL)
-                            server.wait()
-                            server, url = start_server(args, resume=True)
-                            await tab.goto(url)
-                            page.seen = 0
-                            entry["resumed"] = True
-                            break
-                    elif m["type"] == "learned":
-                        entry["learned"] = m["name"]
-                    elif m["type"] == "notice":
-                        entry.setdefault("notices", []).append(m["text"])
-                if "learned" in entry:
-                    break
-            report["demos"].append(entry)
-            print(f"demo {i} {demo['id']} ({demo['concept']}): {entry['answers']} -> {entry['learned']}, "
-                  f"{len(entry['early'])} early guesses, settled {entry['settled']}, "
-                  f"question after {entry['pen_up_to_question_ms'] or 0:.0f} ms", flush=True)
-            i += 1
-        await page.wait_phase("draw")
-        await browser.close()
-    server.send_signal(signal.SIGINT)
+    server = None
     try:
-        server.wait(timeout=20)
-    except subprocess.TimeoutExpired:
-        server.kill()
+        server, url = start_server(args, resume=False)
+        report["origin"] = origin_checks(url)
+        async with async_playwright() as p:
+            browser = await p.chromium.launch(executable_path=args.chromium, args=CHROMIUM_FLAGS)
+            ctx = await browser.new_context(viewport={"width": 1440, "height": 820})
+            tab = await ctx.new_page()
+            await tab.goto(url)
+            page = Page(tab, await ctx.new_cdp_session(tab), args)
+            page.server = server
+            for i, demo in enumerate(demos):
+                server = await teach_one(args, page, tab, server, i, demo, report)
+            await page.wait_phase("the end of the session", "draw")
+            await browser.close()
+    finally:
+        stop_server(server)
     with open(args.out, "w") as f:
         json.dump(report, f, indent=1)
     print("all demonstrations taught")
+
+
+async def teach_one(args, page, tab, server, i, demo, report):
+    """Draws demonstration `i` and answers until it is learned (killing and resuming the server at
+    --kill-at); returns the server that runs after it."""
+    rate = 3 if (args.odd_rate and i % 2 == 1) else 1
+    await page.wait_phase(f"the page ready for demonstration {i}", "draw")
+    page.seen = await tab.evaluate("window.marionetteMessages.length")
+    await page.draw(events_of(demo["points"], rate))
+    entry = {"id": demo["id"], "rate": rate, "early": [], "answers": [], "settled": None,
+             "pen_up_to_question_ms": None}
+    # At --kill-at: "armed" until the first question, "after" once a No to it is journaled (the next
+    # question came), then the kill; "resumed" after it.
+    kill = "armed" if i == args.kill_at else None
+    while "learned" not in entry:
+        for m in await page.messages(f"demonstration {i} ({demo['concept']}) after {entry['answers']}"):
+            if m["type"] == "early":
+                entry["early"].append([m["frames"], m["name"], m.get("margin")])
+            elif m["type"] == "stroke" and kill != "resumed":
+                entry["settled"] = m["settled"]
+            elif m["type"] in ("guess", "ask_name"):
+                if kill == "resumed":
+                    # The resumed session asks about this same demonstration, where it stopped.
+                    if m["demo"] != i:
+                        raise SessionFailed(f"after --resume the page was asked about demonstration "
+                                            f"{m['demo']}, not {i}: {m}")
+                    entry["resumed_question"] = m["type"]
+                    kill = None
+                elif entry["pen_up_to_question_ms"] is None:
+                    # On the page's clock: from its pen-up handler to the question's arrival.
+                    ups = await tab.evaluate("window.marionettePenUps")
+                    if ups:
+                        entry["pen_up_to_question_ms"] = m["received_at"] - ups[-1]
+                if args.screenshot and i == args.screenshot_at and not entry["answers"]:
+                    await asyncio.sleep(0.4)  # the performance half drawn
+                    await tab.screenshot(path=args.screenshot)
+                kill_now = kill == "after"
+                if kill == "armed" and not (m["type"] == "guess" and m["name"] != demo["concept"]):
+                    kill_now = True  # a Yes or a name would end the demonstration: kill before it
+                if not kill_now:
+                    entry["answers"].append(await answer(page, demo, i, m))
+                    if kill == "armed":
+                        kill = "after"
+                    continue
+                server.send_signal(signal.SIGKILL)
+                server.wait()
+                entry["killed_after"] = list(entry["answers"])
+                server, url = start_server(args, resume=True)
+                page.server = server
+                await tab.goto(url)
+                page.seen = 0
+                entry["resumed"] = True
+                kill = "resumed"
+                break
+            elif m["type"] == "state" and kill == "resumed" and m["phase"] == "draw":
+                raise SessionFailed(f"after --resume the session waits for a new stroke instead of going on "
+                                    f"with demonstration {i}: {m}")
+            elif m["type"] == "learned":
+                entry["learned"] = m["name"]
+            elif m["type"] == "notice":
+                entry.setdefault("notices", []).append(m["text"])
+    report["demos"].append(entry)
+    print(f"demo {i} {demo['id']} ({demo['concept']}): {entry['answers']} -> {entry['learned']}, "
+          f"{len(entry['early'])} early guesses, settled {entry['settled']}, "
+          f"question after {entry['pen_up_to_question_ms'] or 0:.0f} ms"
+          + (f", killed after {entry['killed_after']} and resumed" if entry.get("resumed") else ""),
+          flush=True)
+    return server
 
 
 def main():
@@ -243,10 +340,17 @@ def main():
     a.add_argument("--screenshot")
     a.add_argument("--screenshot-at", type=int, default=-1)
     a.add_argument("--chromium", default="/usr/bin/chromium")
+    a.add_argument("--wait-s", type=float, default=60.0,
+                   help="longest wait for the page to hear from the server (s)")
     args = a.parse_args()
     if "MARIONETTE_KEY" not in os.environ:
         sys.exit("MARIONETTE_KEY must name the device's key file")
-    asyncio.run(run(args))
+    # SIGTERM (the test's time limit) ends the run through the finally blocks: the server is stopped.
+    signal.signal(signal.SIGTERM, lambda *_: sys.exit("browser_session.py: terminated"))
+    try:
+        asyncio.run(run(args))
+    except SessionFailed as e:
+        sys.exit(f"browser_session.py: {e}")
 
 
 if __name__ == "__main__":

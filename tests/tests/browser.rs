@@ -1,12 +1,11 @@
 //! `marionette web` with a person at the page, played by Debian's headless Chromium through the DevTools
 //! protocol (`tests/python/browser_session.py`, Playwright for Python on the system's Chromium): 40 real
-//! demonstrations drawn as pointer events at their recorded times, the oracle's answers (the server
-//! killed mid-session and resumed is not exercised here for now: see the call below). Then the recording
-//! must be those demonstrations, and `marionette teach` of it must make the same memory as the page did:
-//! one code path, whatever the front end.
+//! demonstrations drawn as pointer events at their recorded times, the oracle's answers, the server
+//! killed mid-session and resumed. Then the recording must be those demonstrations, and `marionette teach`
+//! of it must make the same memory as the page did: one code path, whatever the front end.
 
 use std::path::Path;
-use std::process::Command;
+use std::process::{Child, Command};
 use std::time::{Duration, Instant};
 
 use marionette_host::data::{jsonl, Demo};
@@ -14,6 +13,8 @@ use marionette_tests::{ok, python, relational, repo_root, start_owned};
 
 const DEMOS: usize = 40;
 const SEED: u64 = 1;
+/// The demonstration during which the server is killed and resumed.
+const KILL_AT: usize = 20;
 
 /// 40 demonstrations of the bundled sample, every fifth, in an order that mixes concepts and subjects.
 fn shown() -> Vec<Demo> {
@@ -99,10 +100,10 @@ fn a_person_at_the_page_teaches_what_teach_of_the_recording_teaches() {
         .arg(&report)
         .arg("--server-log")
         .arg(&log)
-        // Not `--kill-at 20` for now: on main the page gets no message after the server is killed and
-        // restarted with --resume (a hang after the restart, not yet understood). Resuming a live session
-        // is covered by host/tests/resume.rs and the Session's own tests.
         .args(["--seed", &SEED.to_string(), "--odd-rate"])
+        .args(["--kill-at", &KILL_AT.to_string()])
+        // The page hears from the server within a second or two; a minute of silence is a failure.
+        .args(["--wait-s", "60"])
         .args(["--screenshot-at", "14", "--screenshot"])
         .arg(shots.join("screenshot.png"))
         .env("MARIONETTE_KEY", &sim.key);
@@ -134,6 +135,11 @@ fn a_person_at_the_page_teaches_what_teach_of_the_recording_teaches() {
             "no early guess while demonstration {i} was drawn: {e}"
         );
     }
+    // The server was killed while demonstration KILL_AT was being taught, and the resumed one asked about
+    // it again.
+    let killed = &entries[KILL_AT];
+    assert_eq!(killed["resumed"], true, "{killed}");
+    assert!(killed["resumed_question"].is_string(), "{killed}");
 
     // The recording holds the demonstrations as drawn: each point within a pixel of the demo's path at
     // its time, the stroke's end within 20 ms, the concept as the answers made it.
@@ -193,28 +199,67 @@ fn a_person_at_the_page_teaches_what_teach_of_the_recording_teaches() {
         .collect();
     eprintln!(
         "browser session: {DEMOS} demonstrations in {:.0} s; the device's early guess settled at a median {:.0} % of \
-         the stroke ({} strokes); pen-up to the first question: median {:.0} ms",
+         the stroke ({} strokes); pen-up to the first question: median {:.0} ms; the server killed during \
+         demonstration {KILL_AT} after the answers {} and resumed, asked again: {}",
         started.elapsed().as_secs_f64(),
         100.0 * median(settled.clone()),
         settled.len(),
-        median(question)
+        median(question),
+        killed["killed_after"],
+        killed["resumed_question"]
     );
 }
 
-/// Runs `c`, killing it after `limit`.
+/// Runs `c`; after `limit` asks it to stop (SIGTERM: the driver then stops its server and browser) and
+/// kills it 20 s later.
 fn run_bounded(mut c: Command, limit: Duration) -> std::process::Output {
     let mut child = c
         .stdout(std::process::Stdio::piped())
         .stderr(std::process::Stdio::piped())
         .spawn()
         .expect("starting the browser driver");
-    let deadline = Instant::now() + limit;
-    while child.try_wait().ok().flatten().is_none() {
-        if Instant::now() > deadline {
+    // Read as it comes, so that a chatty driver never blocks on a full pipe.
+    let readers = [read_all(child.stdout.take()), read_all(child.stderr.take())];
+    let status = wait_bounded(&mut child, limit).unwrap_or_else(|| {
+        terminate(&child);
+        wait_bounded(&mut child, Duration::from_secs(20)).unwrap_or_else(|| {
             let _ = child.kill();
-            break;
+            child.wait().expect("the killed driver")
+        })
+    });
+    let [stdout, stderr] = readers.map(|r| r.join().expect("a pipe reader"));
+    std::process::Output {
+        status,
+        stdout,
+        stderr,
+    }
+}
+
+fn read_all(pipe: Option<impl std::io::Read + Send + 'static>) -> std::thread::JoinHandle<Vec<u8>> {
+    std::thread::spawn(move || {
+        let mut out = Vec::new();
+        if let Some(mut p) = pipe {
+            let _ = p.read_to_end(&mut out);
+        }
+        out
+    })
+}
+
+fn wait_bounded(child: &mut Child, limit: Duration) -> Option<std::process::ExitStatus> {
+    let deadline = Instant::now() + limit;
+    loop {
+        if let Some(s) = child.try_wait().expect("the driver's status") {
+            return Some(s);
+        }
+        if Instant::now() > deadline {
+            return None;
         }
         std::thread::sleep(Duration::from_millis(100));
     }
-    child.wait_with_output().expect("the driver's output")
+}
+
+fn terminate(child: &Child) {
+    let _ = Command::new("kill")
+        .args(["-TERM", &child.id().to_string()])
+        .status();
 }
