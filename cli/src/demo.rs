@@ -1,13 +1,17 @@
-//! `demo`, the main job (see `marionette_host::teach::demo`).
+//! `demo`, the main job (see `marionette_host::teach::demo`): one progress bar per phase, then a short
+//! summary.
 
 use std::path::PathBuf;
 
 use anyhow::{Context, Result};
 use clap::Args;
+use indicatif::{ProgressBar, ProgressStyle};
 
 use marionette_host::data;
 use marionette_host::fsutil::Outputs;
-use marionette_host::teach::demo::{self, DemoConfig};
+use marionette_host::motor::perform::PlanConfig;
+use marionette_host::progress::Progress;
+use marionette_host::teach::demo::{self, DemoConfig, MotorPhases, Phases};
 use marionette_link::hil_sim;
 
 /// `marionette demo`.
@@ -16,9 +20,10 @@ pub struct DemoArgs {
     /// Demonstrations (default: the bundled $1 sample, data/dollar1/relational.jsonl).
     #[arg(long, default_value = "data/dollar1/relational.jsonl")]
     data: PathBuf,
-    /// Folder for the memory, its journal, the folds and the report. A second run replaces only what an
-    /// earlier `demo` wrote there and is unchanged since (the folder's .marionette-outputs.json lists it):
-    /// a memory taught further by hand, or any file of the user's, is left alone and the run refused.
+    /// Folder for the memory, its journal, the folds, hil-sim's links and the report. A second run
+    /// replaces only what an earlier `demo` wrote there and is unchanged since (the folder's
+    /// .marionette-outputs.json lists it): a memory taught further by hand, or any file of the user's, is
+    /// left alone and the run refused.
     #[arg(long, default_value = "out/demo")]
     out: PathBuf,
     /// Replace files in --out that are not demo's own earlier outputs, and symbolic links (never their
@@ -34,12 +39,69 @@ pub struct DemoArgs {
     /// Seed of the folds, the presentation order and the learner.
     #[arg(long, default_value_t = 1)]
     seed: u64,
+    /// Seed of babbling's perturbations and of the inverse model's weights.
+    #[arg(long, default_value_t = 11)]
+    motor_seed: u64,
     /// Teach and recall over CAN (the emulated SLCAN adapter) instead of the serial link.
     #[arg(long)]
     can: bool,
+    /// hil-sim's clock runs this many times faster than real time (babbling and performing wait on it).
+    #[arg(long, default_value_t = 16.0)]
+    speed: f64,
+    /// For CI: babble and perform two concepts only, with 12 goals and one practice round.
+    #[arg(long)]
+    quick: bool,
+    /// Say what happens with every demo, not only the bars and the summary.
+    #[arg(long)]
+    verbose: bool,
     /// The hil-sim program (default: $MARIONETTE_HIL_SIM, else beside this program).
     #[arg(long)]
     hil_sim: Option<PathBuf>,
+}
+
+/// One bar per phase, left on the screen when the phase ends.
+struct PhaseBars;
+
+struct PhaseBar(ProgressBar);
+
+impl Progress for PhaseBar {
+    fn start(&self, total: u64, done: u64) {
+        self.0.set_length(total);
+        self.0.set_position(done);
+    }
+
+    fn describe(&self, what: &str) {
+        self.0.set_message(what.to_string());
+    }
+
+    fn advance(&self, steps: u64) {
+        self.0.inc(steps);
+    }
+}
+
+impl Drop for PhaseBar {
+    fn drop(&mut self) {
+        self.0.set_message("");
+        self.0.finish();
+    }
+}
+
+impl Phases for PhaseBars {
+    fn phase(&self, name: &'static str) -> Box<dyn Progress + '_> {
+        let unit = match name {
+            "teach" | "recall" => "demos",
+            _ => "concepts",
+        };
+        let bar = ProgressBar::new(0);
+        bar.set_style(
+            ProgressStyle::with_template(&format!(
+                "{name:>8} [{{bar:40}}] {{pos}}/{{len}} {unit} {{elapsed:>4}} {{msg}}"
+            ))
+            .expect("valid template")
+            .progress_chars("=> "),
+        );
+        Box::new(PhaseBar(bar))
+    }
 }
 
 /// Runs the main job and prints its headline figures.
@@ -50,17 +112,37 @@ pub fn run_demo(a: &DemoArgs) -> Result<()> {
         a.fold,
         a.folds
     );
+    anyhow::ensure!(
+        (1.0..=64.0).contains(&a.speed),
+        "--speed {} must be from 1 to 64 (hil-sim's range)",
+        a.speed
+    );
     let demos = data::load(&a.data)?;
     // Before the work: every file the run replaces must be its own.
     let mut outputs = Outputs::new("demo", a.force);
     outputs.input(&a.data)?;
-    for name in demo::OUTPUT_FILES {
-        outputs.claim(&a.out.join(name))?;
+    // The pictures of every concept the data may teach, too (an earlier run's are replaced).
+    let mut names: Vec<String> = demo::OUTPUT_FILES.iter().map(|f| f.to_string()).collect();
+    for d in &demos {
+        names.extend(demo::concept_files(&d.concept));
+    }
+    let mut seen = std::collections::HashSet::new();
+    for name in names {
+        if seen.insert(name.clone()) {
+            outputs.claim(&a.out.join(name))?;
+        }
     }
     let hil_sim = match &a.hil_sim {
         Some(p) => p.clone(),
         None => hil_sim::binary().context("pass --hil-sim PATH")?,
     };
+    let mut plan = PlanConfig::default();
+    plan.babble.seed = a.motor_seed;
+    plan.train.seed = a.motor_seed;
+    if a.quick {
+        plan.goals = 12;
+        plan.rehearsals = 1;
+    }
     let cfg = DemoConfig {
         dataset: a.data.display().to_string(),
         out: a.out.clone(),
@@ -69,12 +151,18 @@ pub fn run_demo(a: &DemoArgs) -> Result<()> {
         seed: a.seed,
         can: a.can,
         hil_sim,
+        motor: MotorPhases {
+            plan,
+            concepts: a.quick.then_some(2),
+            speed: a.speed,
+        },
+        verbose: a.verbose,
     };
-    let out = demo::run(&cfg, &demos)?;
+    let out = demo::run(&cfg, &demos, &PhaseBars)?;
     out.write(&a.out)?;
     outputs.record()?;
     println!(
-        "device recall {:.2} % of {} held-out demos (host {:.2} %, agreement {:.2} %); {} concepts, WM {}, LTM {}; report: {}",
+        "device recall {:.2} % of {} held-out demos (host {:.2} %, agreement {:.2} %); {} concepts, WM {}, LTM {}",
         100.0 * out.recall.accuracy,
         out.recall.demos,
         100.0 * out.host_accuracy,
@@ -82,6 +170,22 @@ pub fn run_demo(a: &DemoArgs) -> Result<()> {
         out.concepts,
         out.wm_size,
         out.ltm_size,
+    );
+    let worst = out
+        .performances
+        .iter()
+        .map(|p| p.rms_error_fraction)
+        .fold(0.0, f64::max);
+    println!(
+        "performed {} concepts: {} recognised by the device as themselves, rms_error_fraction at most {:.3}, {:.0} s of robot time babbling and practising",
+        out.performances.len(),
+        out.performances_recognised,
+        worst,
+        out.robot_seconds
+    );
+    println!(
+        "{:.0} s in all; report: {}",
+        out.elapsed_seconds,
         a.out.join("report.md").display()
     );
     Ok(())

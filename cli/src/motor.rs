@@ -43,6 +43,10 @@ pub struct BabbleArgs {
     /// The device's clock runs this many times faster than real time (`hil-sim --speed`).
     #[arg(long, default_value_t = 1.0)]
     speed: f64,
+    /// Babble each concept from nothing instead of from the memory's body model (every pose tried for
+    /// any concept); the body model is then left as it is.
+    #[arg(long)]
+    per_concept: bool,
 }
 
 /// `marionette perform`.
@@ -100,16 +104,15 @@ pub fn run_babble(a: &BabbleArgs) -> Result<()> {
     };
     let mut client = a.link.connect()?;
     let camera = CameraClient::connect(&a.camera)?;
-    let mut body = DeviceBody {
-        client: &mut client,
-        camera: &camera,
-        speed: a.speed,
-    };
+    let mut body = DeviceBody::new(&mut client, &camera, a.speed);
     let mut cfg = PlanConfig::default();
     cfg.babble.seed = a.seed;
     cfg.train.seed = a.seed;
     cfg.goals = a.goals.max(2);
     cfg.rehearsals = a.rehearsals;
+    if a.per_concept {
+        cfg.body = marionette_host::motor::perform::BodyMode::PerConcept;
+    }
     let rest = [1500; CHANNELS];
     for id in ids {
         let name = memory
@@ -122,9 +125,14 @@ pub fn run_babble(a: &BabbleArgs) -> Result<()> {
         };
         let wall = Instant::now();
         let centre = observe(&mut body, rest, cfg.babble.rate_hz)?;
-        let (program, report) = learn_program(&mut body, id, &hmm, rest, centre, &cfg)?;
+        let mut known = std::mem::take(&mut memory.motor.body);
+        let learned = learn_program(&mut body, id, &hmm, rest, centre, &mut known, &cfg);
+        memory.motor.body = known;
+        let (program, report) = learned?;
         println!(
-            "{name}: babbling {} perturbation steps in {} batches, {}/{} goals within {} px, {:.0} s of playing; {} practice rounds {:.0} s; {:.1} s in all; program {} keyframes at {} Hz",
+            "{name}: {} goals known, {} probes; babbling {} perturbation steps in {} batches, {}/{} goals within {} px, {:.0} s of playing; {} practice rounds {:.0} s; {:.1} s in all; program {} keyframes at {} Hz",
+            report.known_goals,
+            report.probes,
             report.steps,
             report.batches,
             report.reached,
@@ -171,11 +179,7 @@ pub fn run_perform(a: &PerformArgs) -> Result<()> {
     })?;
     let mut client = a.link.connect()?;
     let camera = CameraClient::connect(&a.camera)?;
-    let mut body = DeviceBody {
-        client: &mut client,
-        camera: &camera,
-        speed: a.speed,
-    };
+    let mut body = DeviceBody::new(&mut client, &camera, a.speed);
     let p = perform(&mut body, &program, &hmm)?;
     let learner = Learner { memory };
     let recognized = learner

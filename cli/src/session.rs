@@ -259,6 +259,7 @@ pub fn run_teach(a: &TeachArgs, config: &LearnerConfig, features: &FeatureConfig
         } else {
             Start::Fresh
         },
+        verbose: true,
     };
     let summary = match a.teacher {
         TeacherKind::Oracle => teach(&cfg, &demos, memory, &mut robot, &mut oracle, &progress)?,

@@ -90,6 +90,7 @@ pub fn run_web(a: &WebArgs) -> Result<()> {
         } else {
             Start::Fresh
         },
+        verbose: true,
     };
     marionette_web::serve(&cfg, teach, memory, robot, recording, |url| {
         println!("marionette web: open {url} (Ctrl-C stops; --resume goes on)");

@@ -86,11 +86,13 @@ pub struct Args {
     /// Run the plant and make PATH a Unix socket streaming the camera: one `t_ms x y` line per frame.
     #[arg(long, value_name = "PATH")]
     pub camera: Option<PathBuf>,
-    /// Run the device's clock (and with it the player, the plant and the camera's time stamps) this many
-    /// times faster than real time, at most 8; the host's motor commands take the same `--speed`.
+    /// Run the device's clock (and with it the player, the watchdog, the plant and the camera's time
+    /// stamps) this many times faster than real time, at most 64; the host's motor commands take the
+    /// same `--speed`. With the plant (`--camera`, `--plant`) the plant's thread is the device's time.
     #[arg(long, value_name = "K", value_parser = parse_speed, default_value_t = 1.0)]
     pub speed: f64,
-    /// Write an SVG of the frame, strings and hand settled at `--pose` to FILE, then exit.
+    /// Write an SVG of the frame, strings and hand settled at `--pose` to FILE (`-`: standard output),
+    /// then exit.
     #[arg(long, value_name = "FILE")]
     pub plant_svg: Option<PathBuf>,
     /// The 8 pulse widths (µs, comma-separated) of the `--plant-svg` picture.
@@ -113,11 +115,15 @@ fn parse_id(s: &str) -> Result<u32, String> {
     })
 }
 
+/// The fastest `--speed`: at 64 the host must feed the watchdog every 7.8 ms of wall time, about what a
+/// busy 2-core machine still schedules.
+pub const MAX_SPEED: f64 = 64.0;
+
 fn parse_speed(s: &str) -> Result<f64, String> {
     s.parse::<f64>()
         .ok()
-        .filter(|k| (1.0..=8.0).contains(k))
-        .ok_or_else(|| format!("{s:?} is not a speed from 1 to 8"))
+        .filter(|k| (1.0..=MAX_SPEED).contains(k))
+        .ok_or_else(|| format!("{s:?} is not a speed from 1 to {MAX_SPEED}"))
 }
 
 fn parse_probability(s: &str) -> Result<f64, String> {
@@ -148,7 +154,12 @@ impl Args {
                     .clone()
                     .map_or(FlashBacking::Memory, FlashBacking::File),
                 power_cut_after: self.power_cut_after,
-                clock: crate::clock::SimClock::scaled(self.speed),
+                // With a plant, the plant's thread moves the device's clock (see `plant_loop::run`).
+                clock: if self.camera.is_some() || self.plant.is_some() {
+                    crate::clock::SimClock::paced(self.speed)
+                } else {
+                    crate::clock::SimClock::scaled(self.speed)
+                },
                 provisioning: self.provisioning,
                 ..SimConfig::default()
             },
@@ -239,7 +250,16 @@ fn write_plant_svg(
         .map_err(|_| anyhow::anyhow!("--pose takes 8 pulse widths, got {}", args.pose.len()))?;
     let config = plant.unwrap_or_else(crate::plant::PlantConfig::default_config);
     let plant = crate::plant::Plant::settled(config, &pose);
-    std::fs::write(path, crate::plant_svg::plant_svg(&plant))
+    let svg = crate::plant_svg::plant_svg(&plant);
+    if path.as_os_str() == "-" {
+        use std::io::Write;
+        let mut out = std::io::stdout().lock();
+        return out
+            .write_all(svg.as_bytes())
+            .and_then(|()| out.flush())
+            .context("writing the plant picture to standard output");
+    }
+    std::fs::write(path, svg)
         .with_context(|| format!("writing the plant picture {}", path.display()))
 }
 

@@ -17,6 +17,11 @@ pub enum SimClock {
     Scaled(Instant, f64),
     /// Stands still until [`SimClock::advance`].
     Manual(Arc<AtomicU64>),
+    /// Moved in whole plant steps by the plant's thread (`plant_loop::run`), paced at this many times
+    /// real time: the firmware's player is ticked and the plant stepped at every millisecond of it, so
+    /// servo frames, the plant and the camera stay in step at any speed. When the machine cannot keep
+    /// up, it runs slower than asked rather than jumping ahead.
+    Paced(Arc<AtomicU64>, f64),
 }
 
 impl SimClock {
@@ -34,14 +39,27 @@ impl SimClock {
         }
     }
 
+    /// A clock at 0 that the plant's thread moves at `speed` times real time ([`SimClock::Paced`]).
+    pub fn paced(speed: f64) -> Self {
+        Self::Paced(Arc::default(), speed)
+    }
+
+    /// The speed a [`SimClock::Paced`] clock is to be moved at; `None` for the others.
+    pub fn pace(&self) -> Option<f64> {
+        match self {
+            Self::Paced(_, speed) => Some(*speed),
+            _ => None,
+        }
+    }
+
     /// A clock at 0 that only moves when told.
     pub fn manual() -> Self {
         Self::Manual(Arc::default())
     }
 
-    /// Moves a manual clock forward; a running clock ignores it.
+    /// Moves a manual or paced clock forward; a running clock ignores it.
     pub fn advance(&self, us: u64) {
-        if let Self::Manual(t) = self {
+        if let Self::Manual(t) | Self::Paced(t, _) = self {
             t.fetch_add(us, Ordering::SeqCst);
         }
     }
@@ -52,7 +70,7 @@ impl Clock for SimClock {
         match self {
             Self::Real(start) => start.elapsed().as_micros() as u64,
             Self::Scaled(start, speed) => (start.elapsed().as_secs_f64() * speed * 1e6) as u64,
-            Self::Manual(t) => t.load(Ordering::SeqCst),
+            Self::Manual(t) | Self::Paced(t, _) => t.load(Ordering::SeqCst),
         }
     }
 }

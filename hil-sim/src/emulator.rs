@@ -154,7 +154,8 @@ impl Emulator {
         if let Some(path) = &config.pwm_log {
             emulator.log_pwm(path)?;
         }
-        if config.plant.is_some() || config.camera.is_some() {
+        // A paced clock moves only with the plant's thread.
+        if config.plant.is_some() || config.camera.is_some() || config.sim.clock.pace().is_some() {
             let plant = config
                 .plant
                 .clone()
@@ -179,14 +180,14 @@ impl Emulator {
                 })
             })
             .transpose()?;
-        let pwm = lock(&self.device).pwm().clone();
+        let device = self.device.clone();
         let plant = Arc::new(std::sync::Mutex::new(crate::plant::Plant::new(config)));
         self.plant = Some(plant.clone());
         let stop = self.stop.clone();
         let handle = std::thread::Builder::new()
             .name("hil-sim-plant".into())
             .spawn(move || {
-                plant_loop::run(plant, pwm, socket, clock, stop);
+                plant_loop::run(plant, device, socket, clock, stop);
                 Ok(())
             })
             .map_err(|e| StartError::Thread("plant", e))?;

@@ -1,6 +1,6 @@
-//! The plant in real time: a thread integrates the plant up to the wall clock, commanding the servos with
-//! the pulse widths the firmware's player last put on the PWM outputs, and streams camera frames to the
-//! clients of a Unix socket.
+//! The plant in (sped-up) real time: a thread steps the plant with the pulse widths the firmware's player
+//! puts on the PWM outputs, and streams camera frames to the clients of a Unix socket. With a paced clock
+//! it is the device's time too (see [`run`]).
 
 use std::io::{self, ErrorKind, Write};
 use std::os::unix::fs::MetadataExt;
@@ -14,8 +14,8 @@ use marionette_firmware::Clock;
 
 use crate::camera::{format_frame, Camera};
 use crate::clock::SimClock;
+use crate::device::SharedDevice;
 use crate::plant::{Plant, PlantConfig};
-use crate::pwm::RecordingPwm;
 
 /// How long the thread sleeps between catch-ups (the plant still steps at its own fixed rate).
 pub const PLANT_PERIOD: Duration = Duration::from_millis(2);
@@ -88,15 +88,26 @@ impl Drop for CameraSocket {
 /// The plant as the emulator runs it, shared with whoever wants to look (tests, pictures).
 pub type SharedPlant = Arc<Mutex<Plant>>;
 
-/// Runs the plant until `stop`: integrates to the device's `clock` (from now), reads the PWM outputs,
-/// emits camera frames at the camera's rate (time stamps on that clock).
+/// Runs the plant until `stop`, emitting camera frames at the camera's rate (time stamps on `clock`).
+///
+/// With a [`SimClock::Paced`] clock this thread is the device's time: it moves the clock in 1 ms steps,
+/// `speed` times as fast as the wall clock, and at every step ticks the firmware (so its player emits a
+/// servo frame every 20 ms of device time however fast the clock runs), commands the servos with the PWM
+/// outputs and steps the plant. What bounds the speed is this thread's CPU (about a microsecond per
+/// step) and the host: it must feed the watchdog within 500 ms of device time. When the thread falls
+/// behind it does not catch up in a burst (the host's keep-alives would then be far apart in device
+/// time): time runs slower instead.
+///
+/// With another clock the thread integrates the plant up to the clock's time every [`PLANT_PERIOD`],
+/// commanding it with the outputs the player last set (the link threads tick the firmware).
 pub fn run(
     plant: SharedPlant,
-    pwm: RecordingPwm,
+    device: SharedDevice,
     mut socket: Option<CameraSocket>,
     clock: SimClock,
     stop: Arc<AtomicBool>,
 ) {
+    let pwm = crate::device::lock(&device).pwm().clone();
     let start_us = clock.now_us();
     let config: PlantConfig = plant
         .lock()
@@ -106,20 +117,49 @@ pub fn run(
     let mut camera = Camera::new(config.camera.clone());
     let frame_s = 1.0 / config.camera.fps;
     let mut next_frame_s = 0.0;
+    let mut emit = |p: &Plant| {
+        if p.t_s >= next_frame_s {
+            next_frame_s += frame_s;
+            if let (Some(s), Some(xy)) = (socket.as_mut(), camera.observe(p.pos)) {
+                s.broadcast(&format_frame((p.t_s * 1000.0).round() as u64, xy));
+            }
+        }
+    };
+    let pace = clock.pace();
+    // Paced: device time `origin_us + (wall since origin) · speed`, the origin moved up when behind.
+    let (mut origin, mut origin_us) = (std::time::Instant::now(), clock.now_us());
     while !stop.load(Ordering::SeqCst) {
         std::thread::sleep(PLANT_PERIOD);
-        let now_s = clock.now_us().saturating_sub(start_us) as f64 / 1e6;
-        let pulses = pwm.log().current;
         let mut p = plant.lock().unwrap_or_else(|e| e.into_inner());
-        p.command(&pulses);
-        while p.t_s + p.dt() <= now_s {
-            p.step();
-            if p.t_s >= next_frame_s {
-                next_frame_s += frame_s;
-                if let (Some(s), Some(xy)) = (socket.as_mut(), camera.observe(p.pos)) {
-                    s.broadcast(&format_frame((p.t_s * 1000.0).round() as u64, xy));
+        let Some(speed) = pace else {
+            let now_s = clock.now_us().saturating_sub(start_us) as f64 / 1e6;
+            p.command(&pwm.log().current);
+            while p.t_s + p.dt() <= now_s {
+                p.step();
+                emit(&p);
+            }
+            continue;
+        };
+        let step_us = (p.dt() * 1e6).round().max(1.0) as u64;
+        // At most a few wake-ups' worth of device time at once.
+        let most = (4.0 * PLANT_PERIOD.as_secs_f64() * speed * 1e6) as u64;
+        let want = origin_us + (origin.elapsed().as_secs_f64() * speed * 1e6) as u64;
+        let now = clock.now_us();
+        if want > now + most {
+            (origin, origin_us) = (std::time::Instant::now(), now + most);
+        }
+        let until = want.min(now + most);
+        while clock.now_us() + step_us <= until {
+            clock.advance(step_us);
+            {
+                let mut dev = crate::device::lock(&device);
+                if !dev.power().is_cut() {
+                    dev.firmware_mut().tick();
                 }
             }
+            p.command(&pwm.log().current);
+            p.step();
+            emit(&p);
         }
     }
 }
@@ -130,6 +170,8 @@ mod tests {
     use marionette_firmware::player::SERVO_FRAME_US;
     use marionette_firmware::{Player, PlayerConfig, CHANNELS};
     use marionette_protocol::table::{motor_table, MotorTable, ProgramSpec};
+
+    use crate::pwm::RecordingPwm;
 
     #[test]
     fn the_player_to_plant_path_respects_the_servo_limits() {

@@ -9,8 +9,9 @@ use marionette_hil_sim::{Plant, PlantConfig};
 use marionette_host::data::{self, features::displacements};
 use marionette_host::learner::{Learner, LearnerConfig, OracleTeacher};
 use marionette_host::motor::babble::{babble, observe, BabbleConfig};
+use marionette_host::motor::body_model::BodyModel;
 use marionette_host::motor::perform::{
-    concept_hmm, learn_program, perceive, perform, target_path, PlanConfig,
+    concept_hmm, learn_program, perceive, perform, target_path, BodyMode, PlanConfig,
 };
 use marionette_host::motor::{Body, Frame, MotorError, Pose, CHANNELS};
 use marionette_protocol::table::{motor_table, MotorTable, ProgramSpec};
@@ -105,7 +106,7 @@ fn babbling_reaches_its_temporary_goals_within_the_tolerance() {
         })
         .collect();
     let cfg = BabbleConfig::default();
-    let report = babble(&mut body, rest, &goals, &cfg).unwrap();
+    let report = babble(&mut body, rest, &goals, &[], &cfg).unwrap();
     eprintln!(
         "babbling: {} goals, {} reached, {} steps in {} batches, {:.1} s of robot time, errors {:?}",
         goals.len(),
@@ -119,7 +120,7 @@ fn babbling_reaches_its_temporary_goals_within_the_tolerance() {
     // Seeded: the same seeds give the same babbling.
     let mut twin = SimBody::new(5);
     observe(&mut twin, rest, 8).unwrap();
-    let again = babble(&mut twin, rest, &goals, &cfg).unwrap();
+    let again = babble(&mut twin, rest, &goals, &[], &cfg).unwrap();
     assert_eq!(again.steps, report.steps);
 }
 
@@ -175,8 +176,9 @@ fn figures_on_the_relational_set() {
             let rest = [1500; CHANNELS];
             let centre = observe(&mut body, rest, 8).unwrap();
             let wall = std::time::Instant::now();
+            let mut known = BodyModel::default();
             let (program, report) =
-                learn_program(&mut body, concept.id, &hmm, rest, centre, &cfg).unwrap();
+                learn_program(&mut body, concept.id, &hmm, rest, centre, &mut known, &cfg).unwrap();
             let babble_wall = wall.elapsed().as_secs_f64();
             let mut errors = Vec::new();
             let mut guesses = Vec::new();
@@ -219,4 +221,148 @@ fn figures_on_the_relational_set() {
     );
     assert!(worst <= 0.10, "the issue asks for at most 0.10");
     assert!(lowest_set >= 0.9, "the issue asks for 90 %");
+}
+
+/// A memory learned (oracle teacher, learner seed 7) from `demos`.
+fn learned(demos: &[data::Demo]) -> Learner {
+    let feats = data::FeatureConfig::default();
+    let mut learner = Learner::new(LearnerConfig::default(), 7);
+    let mut teacher = OracleTeacher::new();
+    for d in demos {
+        teacher.present(&d.concept);
+        learner.observe(&feats.extract(d), &mut teacher).unwrap();
+    }
+    learner
+}
+
+/// One data set's motor figures in one body mode.
+struct ModeFigures {
+    /// Robot time (babbling, probing and practice) per concept, in the order babbled.
+    robot_seconds: Vec<f64>,
+    recognised: usize,
+    total: usize,
+    worst_rms: f64,
+}
+
+/// Babbles every concept of `learner` in order on one body (camera seed `seed`), in `mode`, then performs
+/// each five times; prints a line per concept.
+fn run_mode(learner: &Learner, mode: BodyMode, seed: u64) -> ModeFigures {
+    let name = |id| {
+        learner
+            .memory
+            .concept(id)
+            .map(|c| c.name.clone())
+            .unwrap_or_default()
+    };
+    let cfg = PlanConfig {
+        body: mode,
+        ..PlanConfig::default()
+    };
+    let mut body = SimBody::new(seed);
+    let rest = [1500; CHANNELS];
+    let mut known = BodyModel::default();
+    let mut figures = ModeFigures {
+        robot_seconds: Vec::new(),
+        recognised: 0,
+        total: 0,
+        worst_rms: 0.0,
+    };
+    for concept in &learner.memory.concepts {
+        let hmm = concept_hmm(&learner.memory, concept.id).unwrap().clone();
+        let centre = observe(&mut body, rest, 8).unwrap();
+        let (program, report) =
+            learn_program(&mut body, concept.id, &hmm, rest, centre, &mut known, &cfg).unwrap();
+        let robot = report.body_seconds + report.rehearsal_seconds;
+        figures.robot_seconds.push(robot);
+        let mut guesses = Vec::new();
+        let mut worst = 0.0f64;
+        for _ in 0..5 {
+            let p = perform(&mut body, &program, &hmm).unwrap();
+            let guess = learner.recall(&perceive(&p.performed)).map(|r| r.concept);
+            figures.recognised += usize::from(guess == Some(concept.id));
+            figures.total += 1;
+            worst = worst.max(p.rms_error_fraction);
+            guesses.push(guess.map(name).unwrap_or_default());
+        }
+        figures.worst_rms = figures.worst_rms.max(worst);
+        println!(
+            "{mode:?} {:>16}: {:.0} s robot time (babbling {:.0} s: {} goals known, {} probes, {} steps in {} batches, {}/{} goals; practice {:.0} s); program {} keyframes at {} Hz; rms_error_fraction max {:.3}; recognised as {:?}; body model {} pairs",
+            concept.name,
+            robot,
+            report.body_seconds,
+            report.known_goals,
+            report.probes,
+            report.steps,
+            report.batches,
+            report.reached,
+            report.goal_errors.len(),
+            report.rehearsal_seconds,
+            program.keyframes.len(),
+            program.rate_hz,
+            worst,
+            guesses,
+            known.pairs.len(),
+        );
+    }
+    figures
+}
+
+fn median(v: &[f64]) -> f64 {
+    let mut v = v.to_vec();
+    v.sort_by(f64::total_cmp);
+    match v.len() {
+        0 => f64::NAN,
+        n if n % 2 == 1 => v[n / 2],
+        n => (v[n / 2 - 1] + v[n / 2]) / 2.0,
+    }
+}
+
+/// The growing body model against babbling each concept from nothing: robot time per new concept after
+/// the first (median, most) and self-recognition over five performances per concept, on the relational
+/// set's six concepts and on six gestures of `classes.jsonl` (20 demos each), concepts babbled in the
+/// data's order on one body. Slow (minutes):
+/// `cargo test --release -p marionette-hil-sim --test motor_sim body_model -- --ignored --nocapture`.
+#[test]
+#[ignore]
+fn figures_of_the_growing_body_model_and_the_per_concept_mode() {
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../data/dollar1");
+    let relational = data::load(&root.join("relational.jsonl")).unwrap();
+    let six = ["star", "pigtail", "triangle", "question_mark", "x", "arrow"];
+    let mut taken = std::collections::HashMap::<String, usize>::new();
+    let classes: Vec<data::Demo> = data::load(&root.join("classes.jsonl"))
+        .unwrap()
+        .into_iter()
+        .filter(|d| six.contains(&d.label.as_str()))
+        // Every seventh: all five subjects and three speeds, 20 a gesture.
+        .enumerate()
+        .filter(|(i, _)| i % 7 == 0)
+        .map(|(_, d)| d)
+        .filter(|d| {
+            let n = taken.entry(d.label.clone()).or_default();
+            *n += 1;
+            *n <= 20
+        })
+        .collect();
+    let mut failures = Vec::new();
+    for (set, demos) in [("relational", &relational), ("classes", &classes)] {
+        let learner = learned(demos);
+        for mode in [BodyMode::Growing, BodyMode::PerConcept] {
+            let f = run_mode(&learner, mode, 5);
+            let after = &f.robot_seconds[1..];
+            let (med, most) = (median(after), after.iter().copied().fold(0.0, f64::max));
+            println!(
+                "{set} {mode:?}: robot time per new concept after the first: median {med:.0} s, most {most:.0} s (first {:.0} s); self-recognition {}/{}; rms_error_fraction at most {:.3}",
+                f.robot_seconds[0], f.recognised, f.total, f.worst_rms
+            );
+            if mode == BodyMode::Growing {
+                if med > 60.0 || most > 180.0 {
+                    failures.push(format!("{set}: median {med:.0} s, most {most:.0} s"));
+                }
+                if f.recognised + 1 < f.total {
+                    failures.push(format!("{set}: {}/{} recognised", f.recognised, f.total));
+                }
+            }
+        }
+    }
+    assert!(failures.is_empty(), "{failures:?}");
 }

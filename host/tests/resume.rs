@@ -86,6 +86,7 @@ fn session(dir: &Path, demos: &[Demo], resume: bool) -> HostRobot {
         features: FeatureConfig::default(),
         memory_path: path,
         start: if resume { Start::Resume } else { Start::Fresh },
+        verbose: false,
     };
     teach(&cfg, demos, memory, &mut robot, &mut oracle, &Quiet).unwrap();
     robot

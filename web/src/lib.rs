@@ -233,6 +233,7 @@ mod tests {
             features: FeatureConfig::default(),
             memory_path: dir.path().join("m.json"),
             start: Start::Fresh,
+            verbose: false,
         };
         let out = Outbox::new();
         let (open_page, _) = out.subscribe();

@@ -86,6 +86,11 @@ pub struct BabbleReport {
     pub body_seconds: f64,
     /// Robot time spent practising the program made from it (see `perform::learn_program`), seconds.
     pub rehearsal_seconds: f64,
+    /// Goals a known pose reached before any babbling for them (see `body_model`).
+    pub known_goals: usize,
+    /// Poses of the inverse model of what was known, tried before babbling (in `pairs` and
+    /// `body_seconds` too).
+    pub probes: usize,
 }
 
 /// Where the hand is under `pose` (held for a second).
@@ -98,23 +103,43 @@ pub fn observe(body: &mut impl Body, pose: Pose, rate_hz: u16) -> Result<[f64; 2
     })
 }
 
-/// Plays the poses of one batch and returns where the hand was at the end of each one's hold.
-fn try_batch(
+/// How far a servo moves in one keyframe at `rate_hz` under the device's slew limit (1000 µs a second).
+fn reach_per_keyframe(rate_hz: u16) -> f64 {
+    1000.0 / rate_hz.max(1) as f64
+}
+
+/// Plays `poses` one after another, starting from `from` (the pose the body holds), and returns where the
+/// hand was at the end of each one's hold, and the robot time it took (s). Each pose lasts `per_pose`
+/// keyframes (at least 2: one to move, the rest to settle), plus one more for every keyframe's worth of
+/// travel the servos need to get there beyond the first.
+pub fn play_poses(
     body: &mut impl Body,
+    from: Pose,
     poses: &[Pose],
     rate_hz: u16,
     per_pose: usize,
-) -> Result<Vec<[f64; 2]>, MotorError> {
+) -> Result<(Vec<[f64; 2]>, f64), MotorError> {
     let per_pose = per_pose.max(2);
-    let keyframes: Vec<Pose> = poses
-        .iter()
-        .flat_map(|p| std::iter::repeat_n(*p, per_pose))
-        .collect();
+    let reach = reach_per_keyframe(rate_hz);
+    let mut keyframes: Vec<Pose> = Vec::new();
+    let mut ends = Vec::new();
+    let mut last = from;
+    for p in poses {
+        let jump = (0..CHANNELS)
+            .map(|c| p[c].abs_diff(last[c]))
+            .max()
+            .unwrap_or(0) as f64;
+        let extra = ((jump / reach).ceil() as usize).saturating_sub(1);
+        keyframes.extend(std::iter::repeat_n(*p, per_pose + extra));
+        ends.push(keyframes.len() - 1);
+        last = *p;
+    }
     let period = 1000.0 / rate_hz as f64;
     let frames = body.play(&keyframes, rate_hz, 20.0)?;
-    (0..poses.len())
-        .map(|k| {
-            let end = (per_pose * (k + 1) - 1) as f64 * period;
+    let seen = ends
+        .iter()
+        .map(|&k| {
+            let end = k as f64 * period;
             mean_position(&frames, end - 0.45 * period, end + 15.0).ok_or_else(|| {
                 MotorError::Camera {
                     path: "(body)".into(),
@@ -122,7 +147,8 @@ fn try_batch(
                 }
             })
         })
-        .collect()
+        .collect::<Result<Vec<_>, _>>()?;
+    Ok((seen, keyframes.len() as f64 / rate_hz as f64 + 0.02))
 }
 
 /// Least-squares local map: image displacement ≈ J · pose change, ridge-regularised.
@@ -164,11 +190,14 @@ fn offset(pose: &Pose, delta: &[f64; CHANNELS], cfg: &BabbleConfig) -> Pose {
     })
 }
 
-/// Babbles from `start` through `goals` (camera pixels, in order).
+/// Babbles from `start` through `goals` (camera pixels, in order). `seeds[i]`, when given, is a known pose
+/// and where it put the hand: babbling for goal `i` starts from it when it is nearer the goal than where
+/// the hand is (so a goal it already reaches costs nothing).
 pub fn babble(
     body: &mut impl Body,
     start: Pose,
     goals: &[[f64; 2]],
+    seeds: &[Option<Pair>],
     cfg: &BabbleConfig,
 ) -> Result<BabbleReport, MotorError> {
     let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed);
@@ -184,9 +213,22 @@ pub fn babble(
         goal_errors: Vec::new(),
         body_seconds: 1.0,
         rehearsal_seconds: 0.0,
+        known_goals: 0,
+        probes: 0,
     };
     let mut jac: Option<DMatrix<f64>> = None;
-    for &goal in goals {
+    // The pose the body holds (babbling moves only to poses it keeps or tries).
+    let mut held = pose;
+    for (i, &goal) in goals.iter().enumerate() {
+        if let Some(seed) = seeds.get(i).copied().flatten() {
+            if dist(seed.xy, goal) < dist(here, goal) {
+                pose = seed.pose;
+                here = seed.xy;
+            }
+        }
+        if dist(here, goal) <= cfg.tolerance_px {
+            report.known_goals += 1;
+        }
         for _ in 0..cfg.max_batches_per_goal {
             let error = dist(here, goal);
             if error <= cfg.tolerance_px {
@@ -206,11 +248,12 @@ pub fn babble(
                 deltas.push(step.map(|v| v / 2.0));
             }
             let poses: Vec<Pose> = deltas.iter().map(|d| offset(&pose, d, cfg)).collect();
-            let seen = try_batch(body, &poses, cfg.rate_hz, cfg.keyframes_per_pose)?;
+            let (seen, seconds) =
+                play_poses(body, held, &poses, cfg.rate_hz, cfg.keyframes_per_pose)?;
+            held = *poses.last().expect("at least one candidate");
             report.batches += 1;
             report.steps += poses.len();
-            report.body_seconds +=
-                (cfg.keyframes_per_pose.max(2) * poses.len()) as f64 / cfg.rate_hz as f64 + 0.02;
+            report.body_seconds += seconds;
             let applied: Vec<[f64; CHANNELS]> = poses
                 .iter()
                 .map(|p| std::array::from_fn(|c| p[c] as f64 - pose[c] as f64))

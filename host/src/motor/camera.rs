@@ -94,6 +94,15 @@ impl CameraClient {
         &self.path
     }
 
+    /// The camera's time stamp of the newest frame that has arrived, and how far it is from the one
+    /// before (ms); `None` before two frames.
+    pub fn newest_t_ms(&self) -> Option<(f64, f64)> {
+        let f = self.frames.lock().unwrap_or_else(|e| e.into_inner());
+        let mut it = f.iter().rev();
+        let (a, b) = (it.next()?, it.next()?);
+        Some((a.t_ms as f64, a.t_ms.saturating_sub(b.t_ms) as f64))
+    }
+
     /// The frames that arrived at or after `t`.
     pub fn since(&self, t: Instant) -> Vec<CameraFrame> {
         let f = self.frames.lock().unwrap_or_else(|e| e.into_inner());

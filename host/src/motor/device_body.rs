@@ -1,5 +1,6 @@
 //! The real body: motor tables uploaded to the device over its link, played open loop while the camera
-//! records. The device's watchdog is fed while a program plays.
+//! records. The device's watchdog is fed while a program plays, and a feed that came too late (the
+//! program may have been cut short and the strings walked to rest) fails the play.
 
 use std::time::{Duration, Instant};
 
@@ -13,6 +14,13 @@ use marionette_link::{Client, Transport};
 /// The concept id under which babbling and performing upload their programs.
 pub const SCRATCH_ID: u16 = 0xFFFF;
 
+/// The device's watchdog: a program stops, and the strings walk to rest, after this much link silence
+/// (device time; `protocol/README.md`, playback).
+pub const WATCHDOG_MS: f64 = 500.0;
+
+/// How often the host feeds the watchdog while a program plays, device time.
+pub const FEED_MS: f64 = 100.0;
+
 /// The device and its camera.
 pub struct DeviceBody<'a, T: Transport> {
     /// The link.
@@ -20,12 +28,102 @@ pub struct DeviceBody<'a, T: Transport> {
     /// The camera.
     pub camera: &'a CameraClient,
     /// How many times faster than the host's clock the device's runs (`hil-sim --speed`; 1 for a real
-    /// device): programs play, and camera time stamps advance, that much faster.
+    /// device): programs play, and camera time stamps advance, at most that much faster.
     pub speed: f64,
+    /// Plays repeated because a feed of the watchdog may have come too late.
+    pub late_feeds: usize,
 }
 
+/// When the previous request went out: the host's clock, and the camera's (the device's, in hil-sim).
+#[derive(Clone, Copy)]
+struct Sent {
+    wall: Instant,
+    camera_ms: Option<f64>,
+}
+
+impl<T: Transport> DeviceBody<'_, T> {
+    fn sent_now(&self) -> Sent {
+        Sent {
+            wall: Instant::now(),
+            camera_ms: self.camera.newest_t_ms().map(|c| c.0),
+        }
+    }
+
+    /// Feeds the watchdog; fails when the device may have heard nothing for longer than the watchdog
+    /// allows between `since` (when the previous request went out) and this one's reply. The device's
+    /// silence is bounded by the host's clock times `speed`, and, where the camera's time stamps are the
+    /// device's clock (hil-sim), by the camera's time between the two plus a frame: a busy machine that
+    /// stalls the emulator stalls its clock too.
+    fn feed(&mut self, since: Sent) -> Result<Sent, MotorError> {
+        let sent = self.sent_now();
+        self.client.keep_alive()?;
+        let mut gap_ms = since.wall.elapsed().as_secs_f64() * 1000.0 * self.speed.max(1.0);
+        if let (Some(before), Some((after, frame))) = (since.camera_ms, self.camera.newest_t_ms()) {
+            gap_ms = gap_ms.min(after - before + frame);
+        }
+        if gap_ms > WATCHDOG_MS {
+            return Err(MotorError::Watchdog {
+                gap_ms,
+                limit_ms: WATCHDOG_MS,
+                speed: self.speed,
+            });
+        }
+        Ok(sent)
+    }
+}
+
+/// Plays after a late feed: at most this many times more, then the error stands.
+pub const LATE_FEED_RETRIES: usize = 2;
+
 impl<T: Transport> Body for DeviceBody<'_, T> {
+    /// Plays the program; when a feed of the watchdog may have come too late, what the camera saw is
+    /// thrown away and the program played again (at most [`LATE_FEED_RETRIES`] times; then the error),
+    /// after a second holding its first pose, whatever the servos did meanwhile.
     fn play(
+        &mut self,
+        keyframes: &[Pose],
+        rate_hz: u16,
+        tail_ms: f64,
+    ) -> Result<Vec<Frame>, MotorError> {
+        let mut attempt = 0;
+        loop {
+            let lead = if attempt == 0 { 0 } else { rate_hz as usize };
+            let mut played = vec![keyframes[0]; lead];
+            played.extend_from_slice(keyframes);
+            match self.play_once(&played, rate_hz, tail_ms) {
+                Err(MotorError::Watchdog { .. }) if attempt < LATE_FEED_RETRIES => {
+                    self.late_feeds += 1;
+                    attempt += 1;
+                }
+                Err(e) => return Err(e),
+                Ok(frames) => {
+                    let shift = lead as f64 * 1000.0 / rate_hz as f64;
+                    return Ok(frames
+                        .into_iter()
+                        .map(|f| Frame {
+                            t_ms: f.t_ms - shift,
+                            xy: f.xy,
+                        })
+                        .filter(|f| f.t_ms >= 0.0)
+                        .collect());
+                }
+            }
+        }
+    }
+}
+
+impl<'a, T: Transport> DeviceBody<'a, T> {
+    /// A body on `client` and `camera`, whose device runs `speed` times real time.
+    pub fn new(client: &'a mut Client<T>, camera: &'a CameraClient, speed: f64) -> Self {
+        DeviceBody {
+            client,
+            camera,
+            speed,
+            late_feeds: 0,
+        }
+    }
+
+    fn play_once(
         &mut self,
         keyframes: &[Pose],
         rate_hz: u16,
@@ -38,33 +136,58 @@ impl<T: Transport> Body for DeviceBody<'_, T> {
         }])
         .map_err(MotorError::Table)?;
         self.client.upload(TableKind::Motor, &table)?;
-        let start = Instant::now();
+        let mut fed = self.sent_now();
+        let start = fed.wall;
         self.client.play(SCRATCH_ID)?;
         let length_ms = (keyframes.len() - 1) as f64 * 1000.0 / rate_hz as f64 + tail_ms;
         let speed = self.speed.max(1e-3);
-        let end = start + Duration::from_secs_f64(length_ms / 1000.0 / speed);
-        // The watchdog counts device time: feed it every 100 ms of it.
-        let feed = Duration::from_secs_f64(0.1 / speed);
-        while Instant::now() < end {
-            std::thread::sleep(feed.min(end.saturating_duration_since(Instant::now())));
-            if Instant::now() < end {
-                self.client.keep_alive()?;
+        // The camera's time at `start`, estimated from the frame that arrived quickest: the device's
+        // clock runs at most `speed` times the host's, so every frame bounds it from below.
+        let cam_start = |frames: &[super::camera::CameraFrame]| {
+            frames
+                .iter()
+                .map(|f| {
+                    f.t_ms as f64 - f.received.duration_since(start).as_secs_f64() * 1000.0 * speed
+                })
+                .fold(f64::MIN, f64::max)
+        };
+        // Until the camera's clock (the device's) says the program is over: a device that runs slower
+        // than `speed` (a busy emulator) is waited for. The watchdog is fed every `FEED_MS` of device
+        // time at `speed`.
+        let feed = Duration::from_secs_f64(FEED_MS / 1000.0 / speed);
+        let least = start + Duration::from_secs_f64(length_ms / 1000.0 / speed);
+        let give_up = least + Duration::from_secs_f64(2.0 + length_ms / 1000.0 / speed);
+        loop {
+            std::thread::sleep(feed);
+            let now = Instant::now();
+            if now >= least {
+                let frames = self.camera.since(start);
+                let t0 = cam_start(&frames);
+                if frames
+                    .last()
+                    .is_some_and(|f| f.t_ms as f64 >= t0 + length_ms)
+                {
+                    break;
+                }
+                if now > give_up {
+                    return Err(MotorError::Camera {
+                        path: self.camera.path().into(),
+                        why: format!(
+                            "the camera's clock did not reach the end of a {length_ms:.0} ms program"
+                        ),
+                    });
+                }
             }
+            fed = self.feed(fed)?;
         }
-        // Let the last frames arrive, then put them on the program's clock: the camera's time at `start`
-        // is estimated from the frame that arrived quickest.
-        std::thread::sleep(Duration::from_millis(50));
+        // Let the last frames arrive, then put them on the program's clock.
+        std::thread::sleep(Duration::from_millis(20));
         let frames = self.camera.since(start);
-        let cam_start = frames
-            .iter()
-            .map(|f| {
-                f.t_ms as f64 - f.received.duration_since(start).as_secs_f64() * 1000.0 * speed
-            })
-            .fold(f64::MIN, f64::max);
+        let t0 = cam_start(&frames);
         Ok(frames
             .iter()
             .map(|f| Frame {
-                t_ms: f.t_ms as f64 - cam_start,
+                t_ms: f.t_ms as f64 - t0,
                 xy: f.xy,
             })
             .filter(|f| f.t_ms <= length_ms)

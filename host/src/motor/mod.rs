@@ -6,6 +6,7 @@
 //! here knows the plant's geometry.
 
 pub mod babble;
+pub mod body_model;
 pub mod camera;
 pub mod device_body;
 pub mod mlp;
@@ -55,6 +56,21 @@ pub enum MotorError {
         #[source]
         source: std::io::Error,
     },
+    /// The host fed the device's watchdog too late while a program played: the device may have cut it
+    /// short and walked the strings to rest, so what the camera saw is not the program.
+    #[error(
+        "the host's keep-alive came up to {gap_ms:.0} ms of device time after the previous request (at speed {speed}); \
+         the device's watchdog stops a program after {limit_ms:.0} ms of silence and walks the strings to rest: \
+         run the device slower (a lower --speed) or on a less busy machine"
+    )]
+    Watchdog {
+        /// The longest the device may have heard nothing, device ms.
+        gap_ms: f64,
+        /// The watchdog's limit, device ms.
+        limit_ms: f64,
+        /// The device's speed-up.
+        speed: f64,
+    },
     /// A motor program the device would refuse.
     #[error("the motor table is invalid")]
     Table(#[source] marionette_protocol::table::TableError),
@@ -100,12 +116,16 @@ pub struct MotorProgram {
 pub struct MotorMemory {
     /// One program per concept that has been babbled for.
     pub programs: Vec<MotorProgram>,
+    /// Every pose tried for any concept and where the camera saw the hand (absent in memories babbled
+    /// before the body model grew).
+    #[serde(default, skip_serializing_if = "body_model::BodyModel::is_empty")]
+    pub body: body_model::BodyModel,
 }
 
 impl MotorMemory {
     /// True when nothing has been babbled yet (then the memory file has no `motor` field).
     pub fn is_empty(&self) -> bool {
-        self.programs.is_empty()
+        self.programs.is_empty() && self.body.is_empty()
     }
 
     /// The program of a concept.

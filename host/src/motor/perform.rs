@@ -5,7 +5,8 @@
 
 use serde::{Deserialize, Serialize};
 
-use super::babble::{babble, BabbleConfig, BabbleReport};
+use super::babble::{babble, play_poses, BabbleConfig, BabbleReport, Pair};
+use super::body_model::BodyModel;
 use super::mlp::{Mlp, TrainConfig};
 use super::{Body, Frame, MotorError, MotorProgram, Pose, CHANNELS};
 use crate::data::features::{bounds, displacements};
@@ -38,6 +39,27 @@ pub struct PlanConfig {
     pub rehearsals: usize,
     /// How much of the miss a practice round re-aims by.
     pub rehearsal_gain: f64,
+    /// Whether a concept's babbling starts from what the robot knows of its body.
+    pub body: BodyMode,
+    /// Known poses whose hand position lies this close to a new path are what is known there: they
+    /// train the inverse model that probes the path, and the concept's own (pixels).
+    pub known_radius_px: f64,
+    /// Probe the path with the known poses' inverse model only when at least this many lie near it.
+    pub min_known_pairs: usize,
+    /// The body model is forgotten when the camera sees the rest pose farther than this from where it
+    /// saw it when the model was learned (pixels).
+    pub rest_moved_px: f64,
+}
+
+/// How a concept's babbling uses what babbling for other concepts found.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
+pub enum BodyMode {
+    /// Every pose tried for any concept stays in the memory's body model; a new concept babbles only
+    /// where its path leaves what is known.
+    #[default]
+    Growing,
+    /// Each concept babbles from nothing (the body model is left as it is).
+    PerConcept,
 }
 
 impl Default for PlanConfig {
@@ -53,6 +75,10 @@ impl Default for PlanConfig {
             beyond_ends_px: 6.0,
             rehearsals: 3,
             rehearsal_gain: 0.8,
+            body: BodyMode::Growing,
+            known_radius_px: 10.0,
+            min_known_pairs: 30,
+            rest_moved_px: 3.0,
         }
     }
 }
@@ -112,14 +138,76 @@ pub fn along(path: &[[f64; 2]], n: usize) -> Vec<[f64; 2]> {
         .collect()
 }
 
+fn train_inverse(pairs: &[Pair], cfg: &TrainConfig) -> Mlp {
+    let inputs: Vec<Vec<f64>> = pairs.iter().map(|p| p.xy.to_vec()).collect();
+    let targets: Vec<Vec<f64>> = pairs
+        .iter()
+        .map(|p| p.pose.iter().map(|&v| v as f64).collect())
+        .collect();
+    Mlp::train(&inputs, &targets, cfg)
+}
+
+fn pose_of(inverse: &Mlp, p: &[f64; 2], cfg: &BabbleConfig) -> Pose {
+    let out = inverse.predict(p);
+    std::array::from_fn(|c| out[c].round().clamp(cfg.min_us as f64, cfg.max_us as f64) as u16)
+}
+
+/// What is known for each goal before babbling: the nearest known pose, or where the inverse model of
+/// the known poses near the path puts the hand when it misses (probed on the body). Returns the seeds,
+/// the probes' pairs and their robot time.
+fn seeds_from(
+    body: &mut impl Body,
+    model: &BodyModel,
+    near: &[Pair],
+    start: Pose,
+    goals: &[[f64; 2]],
+    cfg: &PlanConfig,
+) -> Result<(Vec<Option<Pair>>, Vec<Pair>, f64), MotorError> {
+    let mut seeds: Vec<Option<Pair>> = goals.iter().map(|g| model.nearest(*g)).collect();
+    if near.len() < cfg.min_known_pairs {
+        return Ok((seeds, Vec::new(), 0.0));
+    }
+    let misses: Vec<usize> = (0..goals.len())
+        .filter(|&i| seeds[i].is_none_or(|s| super::dist(s.xy, goals[i]) > cfg.babble.tolerance_px))
+        .collect();
+    if misses.is_empty() {
+        return Ok((seeds, Vec::new(), 0.0));
+    }
+    let inverse = train_inverse(near, &cfg.train);
+    let poses: Vec<Pose> = misses
+        .iter()
+        .map(|&i| pose_of(&inverse, &goals[i], &cfg.babble))
+        .collect();
+    let (seen, seconds) = play_poses(
+        body,
+        start,
+        &poses,
+        cfg.babble.rate_hz,
+        cfg.babble.keyframes_per_pose,
+    )?;
+    let probes: Vec<Pair> = poses
+        .iter()
+        .zip(&seen)
+        .map(|(p, s)| Pair { xy: *s, pose: *p })
+        .collect();
+    for (&i, probe) in misses.iter().zip(&probes) {
+        if seeds[i].is_none_or(|s| super::dist(probe.xy, goals[i]) < super::dist(s.xy, goals[i])) {
+            seeds[i] = Some(*probe);
+        }
+    }
+    Ok((seeds, probes, seconds))
+}
+
 /// Babbles along a concept's path (from `start`, whose image is `centre`), trains the inverse model,
-/// makes the program and practises it.
+/// makes the program and practises it. With [`BodyMode::Growing`] babbling starts from `known` (the
+/// memory's body model, forgotten when `centre` has moved) and every pose tried is added to it.
 pub fn learn_program(
     body: &mut impl Body,
     concept: ConceptId,
     hmm: &GaussianHmm,
     start: Pose,
     centre: [f64; 2],
+    known: &mut BodyModel,
     cfg: &PlanConfig,
 ) -> Result<(MotorProgram, BabbleReport), MotorError> {
     let path = target_path(hmm);
@@ -143,22 +231,24 @@ pub fn learn_program(
         goals.insert(0, first);
         goals.push(last);
     }
-    let mut report = babble(body, start, &goals, &cfg.babble)?;
-    let inputs: Vec<Vec<f64>> = report.pairs.iter().map(|p| p.xy.to_vec()).collect();
-    let targets: Vec<Vec<f64>> = report
-        .pairs
-        .iter()
-        .map(|p| p.pose.iter().map(|&v| v as f64).collect())
-        .collect();
-    let inverse = Mlp::train(&inputs, &targets, &cfg.train);
-    let pose_of = |p: &[f64; 2]| -> Pose {
-        let out = inverse.predict(p);
-        std::array::from_fn(|c| {
-            out[c]
-                .round()
-                .clamp(cfg.babble.min_us as f64, cfg.babble.max_us as f64) as u16
-        })
+    let mut fresh = BodyModel::default();
+    let model = match cfg.body {
+        BodyMode::Growing => known,
+        BodyMode::PerConcept => &mut fresh,
     };
+    model.check_rest(centre, cfg.rest_moved_px);
+    let near = model.near(&goals, cfg.known_radius_px);
+    let (seeds, probes, probe_seconds) = seeds_from(body, model, &near, start, &goals, cfg)?;
+    let mut report = babble(body, start, &goals, &seeds, &cfg.babble)?;
+    report.probes = probes.len();
+    report.body_seconds += probe_seconds;
+    report.pairs.extend(probes);
+    model.pairs.extend(report.pairs.iter().copied());
+    // The concept's inverse model: its own poses and what was known near its path.
+    let mut training = near;
+    training.extend(report.pairs.iter().copied());
+    let inverse = train_inverse(&training, &cfg.train);
+    let pose_of = |p: &[f64; 2]| pose_of(&inverse, p, &cfg.babble);
     let poses: Vec<Pose> = px.iter().map(pose_of).collect();
     // As fast as the servos comfortably follow, but no faster than `min_seconds` allows.
     let biggest = poses
@@ -400,6 +490,11 @@ pub fn paths_svg(title: &str, target: &[[f64; 2]], performed: &[[f64; 2]]) -> St
             pts.join(" ")
         )
     };
+    // The title is text in XML: a concept named `a<b&c` must not break the picture.
+    let title = title
+        .replace('&', "&amp;")
+        .replace('<', "&lt;")
+        .replace('>', "&gt;");
     format!(
         "<svg xmlns=\"http://www.w3.org/2000/svg\" width=\"{w}\" height=\"{w}\">\n<rect width=\"100%\" height=\"100%\" fill=\"white\"/>\n{}\n{}\n<text x=\"8\" y=\"18\" font-size=\"13\">{title}: target (blue), performed (red)</text>\n</svg>\n",
         poly(target, "#2b6cb0"),

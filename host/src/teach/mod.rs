@@ -101,6 +101,8 @@ pub struct TeachConfig {
     pub memory_path: PathBuf,
     /// Afresh or resumed.
     pub start: Start,
+    /// Say on stderr what the robot did with each guess (performed it, or had no program for it).
+    pub verbose: bool,
 }
 
 /// Teaches `demos` in order, starting from `memory` (see [`open_memory`]).

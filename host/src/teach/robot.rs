@@ -276,13 +276,13 @@ impl<T: Transport> Robot for DeviceRobot<T> {
             let Some(hmm) = perform::concept_hmm(memory, id).cloned() else {
                 continue;
             };
-            let mut body = DeviceBody {
-                client: &mut self.client,
-                camera,
-                speed: 1.0,
-            };
+            let mut body = DeviceBody::new(&mut self.client, camera, 1.0);
             let centre = observe(&mut body, rest, cfg.babble.rate_hz)?;
-            let (program, _) = perform::learn_program(&mut body, id, &hmm, rest, centre, &cfg)?;
+            let mut known = std::mem::take(&mut memory.motor.body);
+            let learned =
+                perform::learn_program(&mut body, id, &hmm, rest, centre, &mut known, &cfg);
+            memory.motor.body = known;
+            let (program, _) = learned?;
             made(&program);
             memory.motor.set(program);
         }

@@ -42,6 +42,7 @@ pub struct Session<'r> {
     /// Programs babbled in this session (also those of an interrupted run its saved memory lacks).
     babbled: Vec<MotorProgram>,
     live: bool,
+    verbose: bool,
     next: usize,
     replay: VecDeque<Entry>,
     interrupted: Option<Demo>,
@@ -103,6 +104,7 @@ impl<'r> Session<'r> {
             robot,
             babbled,
             live,
+            verbose: cfg.verbose,
             summary: SessionSummary {
                 first_demo: plan.next,
                 ..SessionSummary::default()
@@ -205,6 +207,7 @@ impl<'r> Session<'r> {
             demo: i,
             replay: std::mem::take(&mut self.replay),
             names: &names,
+            verbose: self.verbose,
             error: None,
         };
         let result = learner.observe_scored(&x, &scores, &mut st);
@@ -354,6 +357,7 @@ struct SessionTeacher<'a> {
     demo: usize,
     replay: VecDeque<Entry>,
     names: &'a dyn Fn(ConceptId) -> String,
+    verbose: bool,
     error: Option<SessionError>,
 }
 
@@ -375,6 +379,7 @@ impl Teacher for SessionTeacher<'_> {
         }
         self.replay.clear();
         match self.robot.perform(concept) {
+            Ok(_) if !self.verbose => {}
             Ok(true) => eprintln!("  the robot performs {:?}", (self.names)(concept)),
             Ok(false) => eprintln!(
                 "  the robot guesses {:?}; it has no motor program for it yet, so nothing was performed",

@@ -107,6 +107,7 @@ fn config(memory: &Path, start: Start) -> TeachConfig {
         features: FeatureConfig::default(),
         memory_path: memory.into(),
         start,
+        verbose: false,
     }
 }
 

@@ -1,19 +1,25 @@
-//! The main job: start `hil-sim` on pseudo-terminals, teach it one fold of the demos with the oracle teacher
-//! over the serial link (or CAN), have the device recall the held-out demos on its own, and compare with the
-//! host's own recall from the same memory. [`run`] computes a [`DemoReport`]; [`DemoReport::write`] writes it.
+//! The main job, the whole loop: start `hil-sim` on pseudo-terminals with its plant and camera, teach it one
+//! fold of the demos with the oracle teacher over the serial link (or CAN), have the device recall the
+//! held-out demos on its own (compared with the host's own recall from the same memory), babble every concept
+//! through the plant and camera, perform each open loop and have the device recognise the performance
+//! ([`motor`]). [`run`] computes a [`DemoReport`] (drawing the plant through hil-sim); [`DemoReport::write`]
+//! writes it ([`report`]).
+
+pub mod motor;
+pub mod report;
+
+pub use motor::{MotorPhases, PerformanceReport};
+pub use report::{ConceptSummary, DemoReport};
 
 use std::ffi::OsStr;
 use std::path::{Path, PathBuf};
 
-use serde::Serialize;
-
-use super::{
-    recall, teach, DeviceRobot, RecallError, RecallReport, SessionError, Start, TeachConfig,
-};
+use super::{recall, teach, DeviceRobot, RecallError, SessionError, Start, TeachConfig};
 use crate::data::{self, DataError, Demo, FeatureConfig};
 use crate::eval::folds;
 use crate::learner::{Learner, LearnerConfig, Memory, MemoryError, OracleTeacher};
-use crate::progress::Quiet;
+use crate::motor::camera::CameraClient;
+use crate::progress::{Progress, Quiet};
 use marionette_link::hil_sim::HilSim;
 use marionette_link::signer::{read_key, write_new_key, KeyFileError};
 use marionette_link::{self as link, ClientConfig, LaunchError, LinkError, Signer, READY_TIMEOUT};
@@ -35,6 +41,26 @@ pub struct DemoConfig {
     pub can: bool,
     /// The hil-sim program.
     pub hil_sim: PathBuf,
+    /// Babbling, performing, and hil-sim's speed-up (for the whole run).
+    pub motor: MotorPhases,
+    /// Say on stderr what happens with every demo.
+    pub verbose: bool,
+}
+
+/// Where the main job reports how far each phase is: one [`Progress`] per phase.
+pub trait Phases {
+    /// The progress of the phase `name` (`teach`, `recall`, `babble`, `perform`), dropped when it ends.
+    fn phase(&self, name: &'static str) -> Box<dyn Progress + '_>;
+}
+
+/// Phases reported to nobody.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct QuietPhases;
+
+impl Phases for QuietPhases {
+    fn phase(&self, _name: &'static str) -> Box<dyn Progress + '_> {
+        Box::new(Quiet)
+    }
 }
 
 /// Why the main job stopped.
@@ -77,57 +103,58 @@ pub enum DemoError {
     /// Recall through the device failed.
     #[error(transparent)]
     Recall(#[from] RecallError),
-    /// The taught memory could not be read back.
+    /// The taught memory could not be read back or saved.
     #[error(transparent)]
     Memory(#[from] MemoryError),
+    /// The camera could not be reached.
+    #[error("the emulated camera")]
+    Camera(#[source] crate::motor::MotorError),
+    /// Babbling for, or performing, a concept failed.
+    #[error("concept {concept:?}")]
+    Motor {
+        /// The concept.
+        concept: String,
+        /// What failed.
+        #[source]
+        source: crate::motor::MotorError,
+    },
+    /// The motor programs could not be uploaded.
+    #[error("uploading the motor programs")]
+    Robot(#[source] super::RobotError),
+    /// hil-sim could not draw the plant.
+    #[error("hil-sim could not draw the plant into {}: {why}", path.display())]
+    Picture {
+        /// The picture.
+        path: PathBuf,
+        /// hil-sim's message.
+        why: String,
+    },
 }
 
-/// What the main job reports.
-#[derive(Debug, Serialize)]
-pub struct DemoReport {
-    /// The data's name.
-    pub dataset: String,
-    /// The link taught over.
-    pub link: String,
-    /// The held-out fold.
-    pub fold: usize,
-    /// Folds.
-    pub folds: usize,
-    /// The seed.
-    pub seed: u64,
-    /// Demos taught.
-    pub train: usize,
-    /// The device's recall of the held-out demos.
-    pub recall: RecallReport,
-    /// Fraction of test demos that the device and the host's own recall give the same concept.
-    pub device_host_agreement: f64,
-    /// The host's recall accuracy from the same memory.
-    pub host_accuracy: f64,
-    /// Concepts at the end.
-    pub concepts: usize,
-    /// WM exemplars at the end.
-    pub wm_size: usize,
-    /// LTM prototypes at the end.
-    pub ltm_size: usize,
-    /// Wall time of the run.
-    pub seconds: f64,
-}
-
-/// The files [`run`] and [`DemoReport::write`] make afresh in the output folder, replacing any earlier
-/// ones: a command claims them first (`fsutil::Outputs`), so that none of them is a file it did not make.
-pub const OUTPUT_FILES: [&str; 6] = [
+/// The files [`run`] and [`DemoReport::write`] make afresh in the output folder whatever the data, replacing
+/// any earlier ones: a command claims them first (`fsutil::Outputs`), with [`concept_files`] of every
+/// concept the data may teach, so that none of them is a file it did not make.
+pub const OUTPUT_FILES: [&str; 7] = [
     "train.jsonl",
     "test.jsonl",
     "memory.json",
     "memory.json.journal",
     "report.json",
     "report.md",
+    report::PLANT_REST,
 ];
 
-/// Starts hil-sim (in its provisioning state) with its links at `dir/serial` and `dir/can` and waits for its `ready` block (at most
+/// The pictures the run writes for a concept it performs: its Figure 8 and the plant mid-gesture.
+pub fn concept_files(concept: &str) -> [String; 2] {
+    [report::figure_name(concept), report::plant_name(concept)]
+}
+
+/// Starts hil-sim (in its provisioning state) with its links at `dir/serial` and `dir/can`, its plant's
+/// camera at `dir/camera` and its clock `speed` times real time, and waits for its `ready` block (at most
 /// [`READY_TIMEOUT`]); it is stopped (SIGTERM) when the handle drops.
-pub fn start_emulator(program: &Path, dir: &Path) -> Result<HilSim, LaunchError> {
-    let (serial, can) = (dir.join("serial"), dir.join("can"));
+pub fn start_emulator(program: &Path, dir: &Path, speed: f64) -> Result<HilSim, LaunchError> {
+    let (serial, can, camera) = (dir.join("serial"), dir.join("can"), dir.join("camera"));
+    let speed = speed.to_string();
     // In the provisioning state, as a board whose provisioning input is held at boot: the run gives it
     // its key first.
     let args = [
@@ -135,14 +162,19 @@ pub fn start_emulator(program: &Path, dir: &Path) -> Result<HilSim, LaunchError>
         serial.as_os_str(),
         OsStr::new("--can"),
         can.as_os_str(),
+        OsStr::new("--camera"),
+        camera.as_os_str(),
+        OsStr::new("--speed"),
+        OsStr::new(&speed),
         OsStr::new("--provisioning"),
     ];
     HilSim::spawn(program, args, READY_TIMEOUT)
 }
 
-/// Runs the main job on `demos`: writes the folds (`train.jsonl`, `test.jsonl`) and the memory (with its
-/// journal, both made afresh) into `cfg.out`, and reports.
-pub fn run(cfg: &DemoConfig, demos: &[Demo]) -> Result<DemoReport, DemoError> {
+/// Runs the main job on `demos`: writes the folds (`train.jsonl`, `test.jsonl`), the memory (with its
+/// journal, both made afresh, and at the end its motor programs) and the plant's pictures into `cfg.out`,
+/// and reports.
+pub fn run(cfg: &DemoConfig, demos: &[Demo], phases: &dyn Phases) -> Result<DemoReport, DemoError> {
     let started = std::time::Instant::now();
     if !(cfg.fold < cfg.folds && cfg.folds >= 2) {
         return Err(DemoError::Folds {
@@ -165,12 +197,20 @@ pub fn run(cfg: &DemoConfig, demos: &[Demo]) -> Result<DemoReport, DemoError> {
     data::jsonl::save(&cfg.out.join("train.jsonl"), &train)?;
     data::jsonl::save(&cfg.out.join("test.jsonl"), &test)?;
     let memory_path = cfg.out.join("memory.json");
-    for p in [memory_path.clone(), super::Journal::path_for(&memory_path)] {
+    // An earlier run's memory and pictures go (the caller claimed them as demo's own): a concept this
+    // run does not perform leaves no stale picture beside the report.
+    let mut stale = vec![memory_path.clone(), super::Journal::path_for(&memory_path)];
+    for d in demos {
+        stale.extend(concept_files(&d.concept).map(|f| cfg.out.join(f)));
+    }
+    stale.sort();
+    stale.dedup();
+    for p in stale {
         if p.exists() {
             std::fs::remove_file(&p).map_err(io("removing the previous", &p))?;
         }
     }
-    let emu = start_emulator(&cfg.hil_sim, &cfg.out).map_err(DemoError::Launch)?;
+    let emu = start_emulator(&cfg.hil_sim, &cfg.out, cfg.motor.speed).map_err(DemoError::Launch)?;
     let port = if cfg.can { emu.can() } else { emu.serial() };
     let port = port.display().to_string();
     let mut client = link::open(&port, cfg.can, ClientConfig::default())?;
@@ -189,10 +229,12 @@ pub fn run(cfg: &DemoConfig, demos: &[Demo]) -> Result<DemoReport, DemoError> {
         Signer::from_key_file(&key_path).map_err(DemoError::Key)?,
     ));
     let link_name = client.describe();
-    eprintln!(
-        "hil-sim ready; teaching {} demos over {link_name}",
-        train.len()
-    );
+    if cfg.verbose {
+        eprintln!(
+            "hil-sim ready; teaching {} demos over {link_name}",
+            train.len()
+        );
+    }
     let mut robot = DeviceRobot::new(client);
     let features = FeatureConfig::default();
     // The learner seed `eval` uses on this fold, so the demo reproduces its learning.
@@ -206,15 +248,50 @@ pub fn run(cfg: &DemoConfig, demos: &[Demo]) -> Result<DemoReport, DemoError> {
         features: features.clone(),
         memory_path: memory_path.clone(),
         start: Start::Fresh,
+        verbose: cfg.verbose,
     };
-    let summary = teach(&teach_cfg, &train, memory, &mut robot, &mut teacher, &Quiet)?;
-    eprintln!("recalling {} held-out demos through the device", test.len());
-    let report = recall(&mut robot.client, &test, &features, &Quiet)?;
+    let summary = teach(
+        &teach_cfg,
+        &train,
+        memory,
+        &mut robot,
+        &mut teacher,
+        &*phases.phase("teach"),
+    )?;
+    let report = recall(
+        &mut robot.client,
+        &test,
+        &features,
+        &*phases.phase("recall"),
+    )?;
+    let mut memory = Memory::load(&memory_path)?;
+    let camera = CameraClient::connect(&cfg.out.join("camera").display().to_string())
+        .map_err(DemoError::Camera)?;
+    let performances = motor::run(
+        &cfg.motor,
+        &mut robot,
+        &camera,
+        &mut memory,
+        &memory_path,
+        phases,
+    )?;
     drop(robot);
     drop(emu);
-    let learner = Learner {
-        memory: Memory::load(&memory_path)?,
-    };
+    let mut plant_pictures = vec![(
+        "the plant at rest".to_string(),
+        report::PLANT_REST.to_string(),
+    )];
+    report::plant_picture(
+        &cfg.hil_sim,
+        &motor::REST,
+        &cfg.out.join(report::PLANT_REST),
+    )?;
+    for p in &performances {
+        let file = report::plant_name(&p.concept);
+        report::plant_picture(&cfg.hil_sim, &p.mid_pose, &cfg.out.join(&file))?;
+        plant_pictures.push((format!("{} mid-gesture", p.concept), file));
+    }
+    let learner = Learner { memory };
     let mut same = 0;
     let mut host_ok = 0;
     for (d, (_, dev)) in test.iter().zip(&report.recognised) {
@@ -238,41 +315,16 @@ pub fn run(cfg: &DemoConfig, demos: &[Demo]) -> Result<DemoReport, DemoError> {
         concepts: summary.concepts,
         wm_size: summary.wm,
         ltm_size: summary.ltm,
-        seconds: started.elapsed().as_secs_f64(),
+        memory: report::summarise(&learner.memory),
+        speed: cfg.motor.speed,
+        performances_recognised: performances.iter().filter(|p| p.recognised()).count(),
+        robot_seconds: performances
+            .iter()
+            .map(|p| p.robot_seconds_babbling + p.robot_seconds_practice)
+            .sum(),
+        performances,
+        plant_pictures,
+        elapsed_seconds: started.elapsed().as_secs_f64(),
         recall: report,
     })
-}
-
-impl DemoReport {
-    /// Writes `report.json` and `report.md` into `dir`.
-    pub fn write(&self, dir: &Path) -> Result<(), DemoError> {
-        let json = serde_json::to_vec_pretty(self).expect("a report serialises");
-        let path = dir.join("report.json");
-        crate::fsutil::write_atomic(&path, &json).map_err(|source| DemoError::Io {
-            what: "writing",
-            path,
-            source,
-        })?;
-        let path = dir.join("report.md");
-        crate::fsutil::write_atomic(&path, self.markdown().as_bytes()).map_err(|source| {
-            DemoError::Io {
-                what: "writing",
-                path,
-                source,
-            }
-        })
-    }
-
-    /// The report as Markdown.
-    pub fn markdown(&self) -> String {
-        format!(
-            "# Teach and recall through the emulated controller\n\n\
-             Data {}, fold {} of {} (seed {}): {} demos taught over {} with the oracle teacher, {} held out.\n\n\
-             | | value |\n|---|---|\n| device recall accuracy | {:.2} % |\n| host recall accuracy (same memory) | {:.2} % |\n\
-             | device and host recognise the same concept | {:.2} % |\n| concepts / WM / LTM | {} / {} / {} |\n| seconds | {:.1} |\n",
-            crate::eval::report::md_text(&self.dataset), self.fold, self.folds, self.seed, self.train, self.link, self.recall.demos,
-            100.0 * self.recall.accuracy, 100.0 * self.host_accuracy, 100.0 * self.device_host_agreement,
-            self.concepts, self.wm_size, self.ltm_size, self.seconds
-        )
-    }
 }
