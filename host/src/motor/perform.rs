@@ -152,9 +152,18 @@ fn pose_of(inverse: &Mlp, p: &[f64; 2], cfg: &BabbleConfig) -> Pose {
     std::array::from_fn(|c| out[c].round().clamp(cfg.min_us as f64, cfg.max_us as f64) as u16)
 }
 
+/// What is known for a path's goals before babbling for them.
+struct Known {
+    /// Per goal, the known pose that puts the hand nearest to it.
+    seeds: Vec<Option<Pair>>,
+    /// The poses probed for it, and where they put the hand.
+    probes: Vec<Pair>,
+    /// Robot time of the probes, seconds.
+    seconds: f64,
+}
+
 /// What is known for each goal before babbling: the nearest known pose, or where the inverse model of
-/// the known poses near the path puts the hand when it misses (probed on the body). Returns the seeds,
-/// the probes' pairs and their robot time.
+/// the known poses near the path puts the hand when it misses (probed on the body).
 fn seeds_from(
     body: &mut impl Body,
     model: &BodyModel,
@@ -162,16 +171,21 @@ fn seeds_from(
     start: Pose,
     goals: &[[f64; 2]],
     cfg: &PlanConfig,
-) -> Result<(Vec<Option<Pair>>, Vec<Pair>, f64), MotorError> {
+) -> Result<Known, MotorError> {
     let mut seeds: Vec<Option<Pair>> = goals.iter().map(|g| model.nearest(*g)).collect();
+    let nothing = |seeds| Known {
+        seeds,
+        probes: Vec::new(),
+        seconds: 0.0,
+    };
     if near.len() < cfg.min_known_pairs {
-        return Ok((seeds, Vec::new(), 0.0));
+        return Ok(nothing(seeds));
     }
     let misses: Vec<usize> = (0..goals.len())
         .filter(|&i| seeds[i].is_none_or(|s| super::dist(s.xy, goals[i]) > cfg.babble.tolerance_px))
         .collect();
     if misses.is_empty() {
-        return Ok((seeds, Vec::new(), 0.0));
+        return Ok(nothing(seeds));
     }
     let inverse = train_inverse(near, &cfg.train);
     let poses: Vec<Pose> = misses
@@ -195,7 +209,11 @@ fn seeds_from(
             seeds[i] = Some(*probe);
         }
     }
-    Ok((seeds, probes, seconds))
+    Ok(Known {
+        seeds,
+        probes,
+        seconds,
+    })
 }
 
 /// Babbles along a concept's path (from `start`, whose image is `centre`), trains the inverse model,
@@ -238,11 +256,11 @@ pub fn learn_program(
     };
     model.check_rest(centre, cfg.rest_moved_px);
     let near = model.near(&goals, cfg.known_radius_px);
-    let (seeds, probes, probe_seconds) = seeds_from(body, model, &near, start, &goals, cfg)?;
-    let mut report = babble(body, start, &goals, &seeds, &cfg.babble)?;
-    report.probes = probes.len();
-    report.body_seconds += probe_seconds;
-    report.pairs.extend(probes);
+    let known = seeds_from(body, model, &near, start, &goals, cfg)?;
+    let mut report = babble(body, start, &goals, &known.seeds, &cfg.babble)?;
+    report.probes = known.probes.len();
+    report.body_seconds += known.seconds;
+    report.pairs.extend(known.probes);
     model.pairs.extend(report.pairs.iter().copied());
     // The concept's inverse model: its own poses and what was known near its path.
     let mut training = near;
