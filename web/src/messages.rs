@@ -96,8 +96,8 @@ pub enum ToPage {
     Stroke {
         /// `[x, y, t_ms]`.
         points: Vec<[f64; 3]>,
-        /// Fraction of the stroke after which the device's early guess no longer changed, when it
-        /// reported any.
+        /// Fraction of the stroke after which the device's early guesses named its answer for the whole
+        /// stroke and nothing else, when it reported any.
         settled: Option<f64>,
     },
     /// The robot guesses `concept` for the demonstration (Figure 3) and performs it: say Yes or No.

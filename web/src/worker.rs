@@ -8,7 +8,7 @@ use std::collections::HashMap;
 use std::sync::mpsc::Receiver;
 
 use marionette_host::data::{Demo, Point};
-use marionette_host::learner::{ConceptId, Judgment, Learner, Memory, ModelId, Teacher};
+use marionette_host::learner::{ConceptId, Judgment, Learner, Memory, ModelId, Rules, Teacher};
 use marionette_host::teach::{EarlyGuess, Session, SessionError};
 
 use crate::messages::{FromPage, Phase, ToPage};
@@ -200,7 +200,7 @@ impl Worker<'_, '_> {
         let scores = scores.filter(|_| same);
         let settled = scores
             .as_ref()
-            .and_then(|s| self.recognise(s))
+            .and_then(|s| device_answer(self.session.memory(), s))
             .and_then(|c| settled(&early, x.len(), c));
         self.out.send(ToPage::Stroke { points, settled });
         if self.recall {
@@ -240,7 +240,7 @@ impl Worker<'_, '_> {
         }
     }
 
-    /// The concept recall names from `scores` (the paper's rule, as the device decides).
+    /// The concept the learner's recall names from `scores` (by the memory's rules).
     fn recognise(&self, scores: &[(ModelId, f64)]) -> Option<ConceptId> {
         let learner = Learner {
             memory: self.session.memory().clone(),
@@ -339,6 +339,18 @@ impl Worker<'_, '_> {
         }
         Ok(())
     }
+}
+
+/// The device's own answer for a whole stroke of `scores`: the concept its early guesses settle on or not.
+/// The device ranks by the paper's rule (the LTM prototypes once the table holds any, else every model;
+/// every prototype is in the table), whatever rules the memory was taught by, since the model table
+/// carries no rule yet; when it carries the memory's, this is the memory's rule too.
+pub fn device_answer(memory: &Memory, scores: &[(ModelId, f64)]) -> Option<ConceptId> {
+    let mut as_device = memory.clone();
+    as_device.config.rules = Rules::Paper;
+    Learner { memory: as_device }
+        .recall_scored(scores)
+        .map(|r| r.concept)
 }
 
 fn name_of(memory: &Memory, c: ConceptId) -> String {
