@@ -61,6 +61,10 @@ pub struct EvalArgs {
     /// Skip the batch-HMM and DTW baselines.
     #[arg(long)]
     no_baselines: bool,
+    /// Open set: leave this many concepts (drawn with the seed) out of training and offer their demos at
+    /// test time; the report gains the rejection figures (`open_set`) and `open_set.svg`.
+    #[arg(long, default_value_t = 0)]
+    unseen_concepts: usize,
     /// Worker threads over folds (default: all cores).
     #[arg(long)]
     threads: Option<usize>,
@@ -131,6 +135,7 @@ pub fn run_eval(a: EvalArgs) -> Result<()> {
         teacher_error: a.teacher_error,
         baselines: !a.no_baselines,
         threads,
+        unseen_concepts: a.unseen_concepts,
     };
     let bar = Bar::new(
         "{spinner} {msg} [{bar:40}] {pos}/{len} demos ({eta} left)",
@@ -155,6 +160,7 @@ pub fn run_eval(a: EvalArgs) -> Result<()> {
                 learner: &cfg.learner,
                 features: &cfg.features,
                 elapsed_seconds: started.elapsed().as_secs_f64(),
+                unseen: &eval::open_set::draw_unseen(&demos, cfg.unseen_concepts, cfg.seed)?,
             };
             let report = eval::curve::CurveReport::new(&ctx, &runs);
             drop(bar);
@@ -181,6 +187,16 @@ pub fn run_eval(a: EvalArgs) -> Result<()> {
                     p.wm_size.mean,
                     p.ltm_size.mean
                 );
+                if let Some(o) = &p.open_set {
+                    println!(
+                        "  open set ({} unseen: {}): unseen demos rejected {:.2} %, taught falsely rejected {:.2} %, taught accuracy {:.2} %",
+                        o.unseen_concepts.len(),
+                        o.unseen_concepts.join(", "),
+                        100.0 * o.unseen_rejected,
+                        100.0 * o.taught_rejected,
+                        100.0 * o.taught_accuracy
+                    );
+                }
             }
             println!(
                 "{:.1} s; report: {}",
@@ -190,6 +206,10 @@ pub fn run_eval(a: EvalArgs) -> Result<()> {
             return Ok(());
         }
         ProtocolArg::UserIndependent => {
+            anyhow::ensure!(
+                a.unseen_concepts == 0,
+                "--unseen-concepts works with --protocol k-fold and user-dependent, not user-independent"
+            );
             let started = std::time::Instant::now();
             let runs = eval::protocols::user_independent(&demos, &cfg, &bar)?;
             let report = eval::subject_report::SubjectsReport::new(
@@ -221,6 +241,16 @@ pub fn run_eval(a: EvalArgs) -> Result<()> {
         report.ltm_size.mean,
         report.elapsed_seconds
     );
+    if let Some(o) = &report.open_set {
+        println!(
+            "open set ({} unseen: {}): unseen demos rejected {:.2} %, taught falsely rejected {:.2} %, taught accuracy {:.2} %",
+            o.unseen_concepts.len(),
+            o.unseen_concepts.join(", "),
+            100.0 * o.unseen_rejected,
+            100.0 * o.taught_rejected,
+            100.0 * o.taught_accuracy
+        );
+    }
     if let Some(b) = &report.baselines {
         println!(
             "baselines told the labels: batch HMM {:.2} %, DTW 1-NN {:.2} %",

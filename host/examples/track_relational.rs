@@ -87,6 +87,7 @@ fn main() -> anyhow::Result<()> {
         teacher_error: None,
         baselines: false,
         threads,
+        unseen_concepts: 0,
     };
     let orig = eval::evaluate("relational.jsonl", &demos, &cfg, &Quiet)?;
     let trk = eval::evaluate("relational.jsonl tracked", &tracked, &cfg, &Quiet)?;

@@ -39,6 +39,7 @@ fn labels_with_markdown_syntax_stay_one_cell_of_text() {
         teacher_error: None,
         baselines: false,
         threads: 1,
+        unseen_concepts: 0,
     };
     let md = evaluate("data|set`.jsonl", &demos, &cfg, &Quiet)
         .unwrap()

@@ -317,6 +317,7 @@ fn tracked_relational_is_within_one_percent_and_learns_as_well_as_the_originals(
         teacher_error: None,
         baselines: false,
         threads: threads(),
+        unseen_concepts: 0,
     };
     let orig = eval::evaluate("relational", &demos, &cfg, &Quiet)
         .unwrap()

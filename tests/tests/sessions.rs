@@ -74,6 +74,7 @@ fn teach_and_recall(can: bool) {
         teacher_error: None,
         baselines: false,
         threads: 1,
+        unseen_concepts: 0,
     };
     let demos = data::load(&relational()).unwrap();
     let fr = eval::run_fold(

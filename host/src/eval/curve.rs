@@ -65,6 +65,9 @@ pub struct CurvePoint {
     pub punishments_along_training: Vec<f64>,
     /// The same over demos of concepts already taught (`null` where no run had one there).
     pub punishments_along_training_known: Vec<Option<f64>>,
+    /// With unseen concepts: rejection over every run's test demos (absent otherwise).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub open_set: Option<super::open_set::OpenSet>,
 }
 
 /// `report.json` of the user-dependent protocol.
@@ -118,7 +121,7 @@ fn halves(runs: &[&UserDependentRun], value: impl Fn(&super::protocols::Step) ->
 }
 
 /// Summarises the runs of one `k`.
-pub fn curve_point(k: usize, runs: &[&UserDependentRun]) -> CurvePoint {
+pub fn curve_point(k: usize, runs: &[&UserDependentRun], unseen: &[String]) -> CurvePoint {
     let of = |f: &dyn Fn(&UserDependentRun) -> f64| {
         MeanStd::of(&runs.iter().map(|r| f(r)).collect::<Vec<_>>())
     };
@@ -177,6 +180,13 @@ pub fn curve_point(k: usize, runs: &[&UserDependentRun]) -> CurvePoint {
             .iter()
             .map(|(s, n)| (*n > 0).then(|| s / *n as f64))
             .collect(),
+        open_set: (!unseen.is_empty()).then(|| {
+            let samples: Vec<_> = runs
+                .iter()
+                .flat_map(|r| r.result.open_set.iter().copied())
+                .collect();
+            super::open_set::OpenSet::of(unseen.to_vec(), &samples)
+        }),
     }
 }
 
@@ -196,6 +206,8 @@ pub struct CurveContext<'a> {
     pub features: &'a FeatureConfig,
     /// Seconds the runs took.
     pub elapsed_seconds: f64,
+    /// The concepts left out of training (empty: every concept taught).
+    pub unseen: &'a [String],
 }
 
 impl CurveReport {
@@ -208,7 +220,10 @@ impl CurveReport {
             .protocol
             .per_class
             .iter()
-            .map(|&k| curve_point(k, &runs.iter().filter(|r| r.k == k).collect::<Vec<_>>()))
+            .map(|&k| {
+                let at_k: Vec<_> = runs.iter().filter(|r| r.k == k).collect();
+                curve_point(k, &at_k, ctx.unseen)
+            })
             .collect();
         CurveReport {
             dataset: ctx.dataset.to_string(),
@@ -298,6 +313,17 @@ impl CurveReport {
                 })
                 .collect();
             let _ = writeln!(s, "| {g} | {} |", cells.join(" | "));
+        }
+        for p in &self.per_class {
+            if let Some(o) = &p.open_set {
+                let _ = write!(
+                    s,
+                    "\nk = {}:\n\n{}",
+                    p.k,
+                    o.markdown()
+                        .replace("`open_set.svg`", &format!("`open_set_k{}.svg`", p.k))
+                );
+            }
         }
         let _ = writeln!(
             s,

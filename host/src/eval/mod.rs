@@ -8,6 +8,7 @@ pub mod curve_plots;
 pub mod dollar1;
 pub mod folds;
 pub mod mds;
+pub mod open_set;
 pub mod plots;
 pub mod protocols;
 pub mod report;
@@ -18,6 +19,7 @@ use std::collections::BTreeMap;
 
 use crate::data::{Demo, FeatureConfig};
 use crate::hmm::{GaussianHmm, HmmError, Sequence};
+use crate::learner::reject::{self, RejectConfig, Thresholds};
 use crate::learner::{Learner, LearnerConfig, ModelKind, NoisyTeacher, OracleTeacher};
 use crate::progress::Progress;
 pub use write::{prepare_dir, write_report, WriteError, CURVE_FILES, REPORT_FILES};
@@ -41,6 +43,9 @@ pub struct EvalConfig {
     pub baselines: bool,
     /// Worker threads over folds.
     pub threads: usize,
+    /// Concepts left out of training and offered at test time (0: every concept is taught); see
+    /// [`open_set`].
+    pub unseen_concepts: usize,
 }
 
 /// Everything measured on one fold.
@@ -76,6 +81,8 @@ pub struct FoldResult {
     pub batch_hmm: Option<f64>,
     /// Accuracy of DTW 1-nearest-neighbour told the labels.
     pub dtw_1nn: Option<f64>,
+    /// With unseen concepts: every test demo's outcome under rejection.
+    pub open_set: Vec<open_set::Sample>,
 }
 
 /// The seed of presentation order `order` of fold `fold`.
@@ -105,8 +112,9 @@ pub fn run_fold(
     order: usize,
     teacher_error: f64,
     progress: &dyn Progress,
-) -> Result<FoldResult, HmmError> {
+) -> Result<FoldResult, EvalError> {
     let concepts = concept_names(demos);
+    let unseen = open_set::draw_unseen(demos, cfg.unseen_concepts, cfg.seed)?;
     let (train, test) = folds::split(
         demos,
         cfg.folds,
@@ -114,6 +122,11 @@ pub fn run_fold(
         cfg.seed,
         order_seed(cfg.seed, fold, order),
     );
+    // Unseen concepts are never taught; their test demos stay in the test fold.
+    let train: Vec<Demo> = train
+        .into_iter()
+        .filter(|d| !unseen.contains(&d.concept))
+        .collect();
     let feats = |d: &Demo| cfg.features.extract(d);
     let mut learner = Learner::new(
         cfg.learner.clone(),
@@ -141,8 +154,25 @@ pub fn run_fold(
     let mut confusion = vec![vec![0; concepts.len()]; concepts.len()];
     let mut correct = 0;
     let mut test_per_concept = vec![0; concepts.len()];
+    let mut taught_tests = 0;
+    let mut samples = Vec::new();
+    let thresholds =
+        (!unseen.is_empty()).then(|| Thresholds::calibrate(mem, &RejectConfig::default()));
     for d in &test {
-        let got = learner.recall(&feats(d)).map(|r| name_of(r.concept));
+        let x = feats(d);
+        let scores = learner.score(&x);
+        let got = learner.recall_scored(&scores).map(|r| name_of(r.concept));
+        let taught = !unseen.contains(&d.concept);
+        taught_tests += usize::from(taught);
+        if let Some(t) = &thresholds {
+            let decision = reject::decide(mem, t, &scores, x.len());
+            samples.push(open_set::Sample {
+                taught,
+                correct: decision.best.map(|(c, _)| name_of(c)).as_deref()
+                    == Some(d.concept.as_str()),
+                slack: decision.slack,
+            });
+        }
         let row = concepts
             .iter()
             .position(|c| *c == d.concept)
@@ -173,21 +203,22 @@ pub fn run_fold(
             .collect();
         let batch = baselines::BatchHmm::fit(&cfg.learner.hmm, &labelled, cfg.seed ^ fold as u64)?;
         let (mut b_ok, mut d_ok) = (0, 0);
-        for d in &test {
+        for d in test.iter().filter(|d| !unseen.contains(&d.concept)) {
             let x = feats(d);
             b_ok += usize::from(concept_of[batch.predict(&x)] == d.concept);
             d_ok += usize::from(concept_of[baselines::dtw_1nn(&labelled, &x)] == d.concept);
         }
         (
-            Some(b_ok as f64 / test.len() as f64),
-            Some(d_ok as f64 / test.len() as f64),
+            Some(b_ok as f64 / taught_tests.max(1) as f64),
+            Some(d_ok as f64 / taught_tests.max(1) as f64),
         )
     } else {
         (None, None)
     };
     Ok(FoldResult {
         fold,
-        accuracy: correct as f64 / test.len().max(1) as f64,
+        // Of the taught concepts' demos (all of them without an open set).
+        accuracy: correct as f64 / taught_tests.max(1) as f64,
         wm_size: mem.wm_size(),
         ltm_size: mem.ltm_size(),
         prototypes_per_concept,
@@ -201,6 +232,7 @@ pub fn run_fold(
         prototypes,
         batch_hmm,
         dtw_1nn,
+        open_set: samples,
     })
 }
 
@@ -211,7 +243,7 @@ pub fn cross_validate(
     order: usize,
     teacher_error: f64,
     progress: &dyn Progress,
-) -> Result<Vec<FoldResult>, HmmError> {
+) -> Result<Vec<FoldResult>, EvalError> {
     let next = std::sync::atomic::AtomicUsize::new(0);
     let results = std::sync::Mutex::new(Vec::new());
     std::thread::scope(|s| {
@@ -378,6 +410,16 @@ pub fn evaluate(
         proto_symbol_space,
         orders,
         teacher_error,
+        open_set: if cfg.unseen_concepts > 0 {
+            let samples: Vec<open_set::Sample> = main
+                .iter()
+                .flat_map(|f| f.open_set.iter().copied())
+                .collect();
+            let unseen = open_set::draw_unseen(demos, cfg.unseen_concepts, cfg.seed)?;
+            Some(open_set::OpenSet::of(unseen, &samples))
+        } else {
+            None
+        },
         learner: cfg.learner.clone(),
         features: cfg.features.clone(),
         elapsed_seconds: started.elapsed().as_secs_f64(),

@@ -8,9 +8,11 @@ use rand::seq::SliceRandom;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
+use super::open_set::Sample;
 use super::{baselines, dollar1::Dollar1, EvalConfig, EvalError};
 use crate::data::Demo;
 use crate::hmm::{HmmError, Sequence};
+use crate::learner::reject::{self, RejectConfig, Thresholds};
 use crate::learner::{Learner, OracleTeacher};
 use crate::progress::Progress;
 
@@ -84,9 +86,13 @@ pub struct RunResult {
     pub steps: Vec<Step>,
     /// Baselines' accuracies on the same demos: batch HMM, DTW 1-NN, $1.
     pub baselines: Option<[f64; 3]>,
+    /// With unseen concepts (`cfg.unseen_concepts`): every test demo's outcome under rejection.
+    pub open_set: Vec<super::open_set::Sample>,
 }
 
 /// Teaches `train` in its order with the oracle teacher and recalls `test`; baselines on the same demos.
+/// Accuracy counts the test demos of concepts taught; with `cfg.unseen_concepts`, every test demo is also
+/// decided with rejection (a concept absent from `train` is unseen).
 pub fn learn_and_recall(
     train: &[&Demo],
     test: &[&Demo],
@@ -110,26 +116,55 @@ pub fn learn_and_recall(
     }
     let mem = &learner.memory;
     let name_of = |id| mem.concept(id).map(|c| c.name.as_str());
-    let test_feats: Vec<Sequence> = test.iter().map(|d| feats(d)).collect();
-    let correct = test
+    let taught_test: Vec<&Demo> = test
+        .iter()
+        .copied()
+        .filter(|d| taught.contains(d.concept.as_str()))
+        .collect();
+    let test_feats: Vec<Sequence> = taught_test.iter().map(|d| feats(d)).collect();
+    let correct = taught_test
         .iter()
         .zip(&test_feats)
         .filter(|(d, x)| {
             learner.recall(x).and_then(|r| name_of(r.concept)) == Some(d.concept.as_str())
         })
         .count();
+    let open_set = if cfg.unseen_concepts > 0 {
+        let thresholds = Thresholds::calibrate(mem, &RejectConfig::default());
+        test.iter()
+            .map(|d| {
+                let x = feats(d);
+                let decision = reject::decide(mem, &thresholds, &learner.score(&x), x.len());
+                Sample {
+                    taught: taught.contains(d.concept.as_str()),
+                    correct: decision.best.and_then(|(c, _)| name_of(c))
+                        == Some(d.concept.as_str()),
+                    slack: decision.slack,
+                }
+            })
+            .collect()
+    } else {
+        Vec::new()
+    };
     let baselines = if with_baselines {
-        Some(run_baselines(train, test, &test_feats, cfg, learner_seed)?)
+        Some(run_baselines(
+            train,
+            &taught_test,
+            &test_feats,
+            cfg,
+            learner_seed,
+        )?)
     } else {
         None
     };
     Ok(RunResult {
-        accuracy: correct as f64 / test.len().max(1) as f64,
+        accuracy: correct as f64 / taught_test.len().max(1) as f64,
         wm_size: mem.wm_size(),
         ltm_size: mem.ltm_size(),
         concepts: mem.concepts.len(),
         steps,
         baselines,
+        open_set,
     })
 }
 
@@ -227,6 +262,7 @@ pub fn user_dependent(
                 .into(),
         });
     }
+    let unseen = super::open_set::draw_unseen(demos, cfg.unseen_concepts, cfg.seed)?;
     let k_max = *ud.per_class.iter().max().expect("not empty");
     for (g, ds) in &groups {
         let mut counts: BTreeMap<&str, usize> = BTreeMap::new();
@@ -266,7 +302,8 @@ pub fn user_dependent(
                     break;
                 };
                 let seed = mix(cfg.seed, &[*k as u64, *gi as u64, *r as u64]);
-                let (train, test) = user_dependent_split(group_demos[*gi], *k, seed);
+                let (mut train, test) = user_dependent_split(group_demos[*gi], *k, seed);
+                train.retain(|d| !unseen.contains(&d.concept));
                 let res = learn_and_recall(&train, &test, cfg, seed ^ 0x5EED, cfg.baselines);
                 progress.advance(train.len() as u64);
                 let run = res.map(|result| UserDependentRun {
@@ -445,6 +482,7 @@ mod tests {
             teacher_error: None,
             baselines: true,
             threads: 2,
+            unseen_concepts: 0,
         };
         let ud = UserDependent {
             per_class: vec![1, 2],
@@ -468,6 +506,7 @@ mod tests {
             learner: &cfg.learner,
             features: &cfg.features,
             elapsed_seconds: 0.0,
+            unseen: &[],
         };
         let report = super::super::curve::CurveReport::new(&ctx, &runs);
         let dir = tempfile::tempdir().unwrap();

@@ -156,6 +156,9 @@ pub struct Report {
     pub orders: Option<OrderSpread>,
     /// With `--teacher-error P`.
     pub teacher_error: Option<TeacherErrorRun>,
+    /// With `--unseen-concepts K`: rejection of the concepts never taught, false rejection of the taught.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub open_set: Option<super::open_set::OpenSet>,
     /// The learner's configuration.
     pub learner: LearnerConfig,
     /// Perception's configuration.
@@ -329,9 +332,13 @@ impl Report {
                 t.concepts
             );
         }
+        if let Some(o) = &self.open_set {
+            let _ = write!(s, "\n{}", o.markdown());
+        }
         let _ = writeln!(
             s,
-            "\n## Figures\n\n- `first_reinforcement.svg` (Figure 5)\n- `memory.svg` (Figure 6)\n- `proto_symbols.svg` (Figure 7)\n- `confusion.svg`"
+            "\n## Figures\n\n- `first_reinforcement.svg` (Figure 5)\n- `memory.svg` (Figure 6)\n- `proto_symbols.svg` (Figure 7)\n- `confusion.svg`{}",
+            if self.open_set.is_some() { "\n- `open_set.svg` (rejection's trade-off)" } else { "" }
         );
         s
     }

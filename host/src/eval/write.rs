@@ -81,6 +81,9 @@ pub fn write_report(report: &Report, dir: &Path) -> Result<(), WriteError> {
     plot("proto_symbols.svg", &|p| {
         plots::proto_symbols(p, &report.proto_symbol_space, &report.confusion.labels)
     })?;
+    if let Some(o) = &report.open_set {
+        plot("open_set.svg", &|p| super::open_set::plot(p, o))?;
+    }
     plot("confusion.svg", &|p| plots::confusion(p, &report.confusion))
 }
 
@@ -105,6 +108,12 @@ impl CurveReport {
         curve_plots::learning_curve(&p, self).map_err(plot(p.clone()))?;
         let p = dir.join("punishments.svg");
         curve_plots::punishments(&p, self).map_err(plot(p.clone()))?;
+        for c in &self.per_class {
+            if let Some(o) = &c.open_set {
+                let p = dir.join(format!("open_set_k{}.svg", c.k));
+                super::open_set::plot(&p, o).map_err(plot(p.clone()))?;
+            }
+        }
         Ok(())
     }
 }

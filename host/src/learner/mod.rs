@@ -12,6 +12,7 @@ mod ids;
 mod learn;
 mod memory;
 mod rank;
+pub mod reject;
 mod teacher;
 #[cfg(test)]
 mod tests;

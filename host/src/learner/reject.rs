@@ -1,0 +1,267 @@
+//! Rejection: "none of the concepts I know". Each concept gets a threshold on the per-frame log-likelihood
+//! (`log P(x|λ) / T`) of its best model, calibrated from the concept's own training demos; a demonstration
+//! whose best concept scores below that concept's threshold is rejected.
+//!
+//! The calibration (measured on `classes.jsonl`, see host/README.md): every demo a concept keeps is scored
+//! by the concept's models as recall would rank them, leaving out the exemplar built from that very demo
+//! (an exemplar fits its own demo far better than any new one; a prototype of many demos does not, so it
+//! scores its own); the threshold is the `quantile` of those scores minus `margin`. A concept with fewer
+//! than two such scores (one exemplar and nothing else) takes its one model's own score minus
+//! `single_margin`. Per-frame scores reject better here than raw log-likelihoods or `ll/√T`, and the
+//! concept's held-out scores better than each model's own, a margin over the runner-up concept, or one
+//! global threshold (GRT's normalised likelihoods).
+
+use std::collections::BTreeMap;
+
+use serde::{Deserialize, Serialize};
+
+use super::ids::{ConceptId, ModelId};
+use super::memory::{Memory, ModelKind};
+use super::Rules;
+
+/// How thresholds are calibrated.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct RejectConfig {
+    /// Quantile of the concept's held-out per-frame scores the threshold starts from.
+    pub quantile: f64,
+    /// Subtracted from it (nats per frame).
+    pub margin: f64,
+    /// Subtracted from a lone exemplar's own per-frame score (nats per frame).
+    pub single_margin: f64,
+}
+
+impl Default for RejectConfig {
+    fn default() -> Self {
+        RejectConfig {
+            quantile: 0.1,
+            margin: 0.25,
+            single_margin: 1.6,
+        }
+    }
+}
+
+/// A score as rejection compares it: nats per frame.
+pub fn per_frame(log_likelihood: f64, frames: usize) -> f64 {
+    log_likelihood / frames.max(1) as f64
+}
+
+/// The kinds of model recall ranks under `rules`, given the memory (the paper's: prototypes once LTM
+/// holds any).
+pub fn ranked_kinds(mem: &Memory) -> &'static [ModelKind] {
+    match mem.config.rules {
+        Rules::Paper if mem.ltm_size() > 0 => &[ModelKind::Prototype],
+        Rules::Paper => &[ModelKind::Exemplar],
+        #[allow(unreachable_patterns)]
+        _ => &[ModelKind::Prototype, ModelKind::Exemplar],
+    }
+}
+
+/// Every concept's threshold on the per-frame score of its best model.
+#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+pub struct Thresholds {
+    /// By concept; a concept without an entry never rejects.
+    pub per_concept: BTreeMap<ConceptId, f64>,
+}
+
+impl Thresholds {
+    /// Calibrates every concept of `mem` from the demos it keeps.
+    pub fn calibrate(mem: &Memory, cfg: &RejectConfig) -> Thresholds {
+        let kinds = ranked_kinds(mem);
+        let mut per_concept = BTreeMap::new();
+        for c in &mem.concepts {
+            let models: Vec<_> = mem
+                .models
+                .iter()
+                .filter(|m| m.concept == c.id && kinds.contains(&m.kind))
+                .collect();
+            let mut held_out = Vec::new();
+            let mut own = Vec::new();
+            for owner in mem.models.iter().filter(|m| m.concept == c.id) {
+                for x in &owner.demos {
+                    let best = models
+                        .iter()
+                        .filter(|m| m.id != owner.id || m.kind == ModelKind::Prototype)
+                        .map(|m| per_frame(m.hmm.log_likelihood(x), x.len()))
+                        .max_by(f64::total_cmp);
+                    if let Some(s) = best {
+                        held_out.push(s);
+                    } else if models.iter().any(|m| m.id == owner.id) {
+                        own.push(per_frame(owner.hmm.log_likelihood(x), x.len()));
+                    }
+                }
+            }
+            let threshold = if held_out.len() >= 2 {
+                held_out.sort_by(f64::total_cmp);
+                let q = cfg.quantile.clamp(0.0, 1.0);
+                held_out[(q * (held_out.len() - 1) as f64).floor() as usize] - cfg.margin
+            } else if let Some(s) = held_out.first().or(own.first()) {
+                s - cfg.single_margin
+            } else {
+                continue;
+            };
+            per_concept.insert(c.id, threshold);
+        }
+        Thresholds { per_concept }
+    }
+
+    /// A concept's threshold (`-inf`: never rejects).
+    pub fn of(&self, concept: ConceptId) -> f64 {
+        self.per_concept
+            .get(&concept)
+            .copied()
+            .unwrap_or(f64::NEG_INFINITY)
+    }
+}
+
+/// Recall with rejection, from the models' log-likelihoods of one demo of `frames` frames.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Decision {
+    /// The best concept and its best model, rejection aside (`None`: no model was ranked).
+    pub best: Option<(ConceptId, ModelId)>,
+    /// The concept recognised: the best one unless its score is below its threshold.
+    pub recognized: Option<ConceptId>,
+    /// The best concept's per-frame score minus its threshold (negative: rejected).
+    pub slack: f64,
+    /// The best concept's per-frame score minus the runner-up concept's (`+inf` with one concept).
+    pub margin: f64,
+}
+
+/// Decides on one demo: the best concept as recall ranks them, rejected when below its threshold.
+pub fn decide(
+    mem: &Memory,
+    thresholds: &Thresholds,
+    scores: &[(ModelId, f64)],
+    frames: usize,
+) -> Decision {
+    let kinds = ranked_kinds(mem);
+    let mut best: BTreeMap<ConceptId, (f64, ModelId)> = BTreeMap::new();
+    for &(id, ll) in scores {
+        let Some(m) = mem.model(id) else { continue };
+        if !kinds.contains(&m.kind) {
+            continue;
+        }
+        let s = per_frame(ll, frames);
+        let e = best.entry(m.concept).or_insert((s, id));
+        // Equal scores go to the lower model id, as recall breaks ties.
+        if s > e.0 || (s == e.0 && id < e.1) {
+            *e = (s, id);
+        }
+    }
+    let mut ranked: Vec<(ConceptId, f64, ModelId)> =
+        best.into_iter().map(|(c, (s, m))| (c, s, m)).collect();
+    ranked.sort_by(|a, b| b.1.total_cmp(&a.1).then(a.2.cmp(&b.2)));
+    let Some(&(concept, score, model)) = ranked.first() else {
+        return Decision {
+            best: None,
+            recognized: None,
+            slack: f64::NEG_INFINITY,
+            margin: 0.0,
+        };
+    };
+    let slack = score - thresholds.of(concept);
+    Decision {
+        best: Some((concept, model)),
+        recognized: (slack >= 0.0).then_some(concept),
+        slack,
+        margin: ranked.get(1).map_or(f64::INFINITY, |r| score - r.1),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use rand::{Rng, SeedableRng};
+    use rand_chacha::ChaCha8Rng;
+
+    use super::*;
+    use crate::hmm::Sequence;
+    use crate::learner::{Learner, LearnerConfig, OracleTeacher};
+
+    fn stroke(rng: &mut ChaCha8Rng, dx: f64, dy: f64, len: usize) -> Sequence {
+        let frames: Vec<[f64; 2]> = (0..len)
+            .map(|_| [dx + rng.gen_range(-0.6..0.6), dy + rng.gen_range(-0.6..0.6)])
+            .collect();
+        Sequence::from_frames(&frames).unwrap()
+    }
+
+    fn taught(rng: &mut ChaCha8Rng) -> Learner {
+        let cfg = LearnerConfig {
+            hmm: crate::hmm::HmmConfig {
+                n_states: 3,
+                ..Default::default()
+            },
+            ..Default::default()
+        };
+        let mut l = Learner::new(cfg, 3);
+        let mut t = OracleTeacher::new();
+        for i in 0..8 {
+            let (name, dx, dy) = if i % 2 == 0 {
+                ("right", 3.0, 0.0)
+            } else {
+                ("down", 0.0, 3.0)
+            };
+            t.present(name);
+            l.observe(&stroke(rng, dx, dy, 30), &mut t).unwrap();
+        }
+        l
+    }
+
+    #[test]
+    fn a_stroke_never_taught_is_rejected_and_taught_ones_are_recognised() {
+        let mut rng = ChaCha8Rng::seed_from_u64(5);
+        let l = taught(&mut rng);
+        let th = Thresholds::calibrate(&l.memory, &RejectConfig::default());
+        assert_eq!(th.per_concept.len(), 2, "{th:?}");
+        let decide_on = |x: &Sequence| decide(&l.memory, &th, &l.score(x), x.len());
+        // The threshold sits at a low quantile of the concept's held-out scores: most new demos of a taught
+        // concept pass it, a stroke in the opposite direction never does.
+        let (mut kept, mut rejected) = (0, 0);
+        for _ in 0..40 {
+            let right = decide_on(&stroke(&mut rng, 3.0, 0.0, 30));
+            assert_eq!(right.best.map(|b| b.0), Some(1), "{right:?}");
+            assert!(right.margin > 0.0);
+            kept += usize::from(right.recognized == Some(1));
+            let left = decide_on(&stroke(&mut rng, -3.0, 0.0, 30));
+            assert!(left.best.is_some() && left.recognized.is_none() == (left.slack < 0.0));
+            rejected += usize::from(left.recognized.is_none());
+        }
+        assert!(
+            kept >= 34 && rejected == 40,
+            "kept {kept}, rejected {rejected}"
+        );
+        // Without thresholds nothing is rejected: the nearest concept is named.
+        let x = stroke(&mut rng, -3.0, 0.0, 30);
+        let none = decide(&l.memory, &Thresholds::default(), &l.score(&x), x.len());
+        assert!(none.recognized.is_some() && none.slack == f64::INFINITY);
+    }
+
+    #[test]
+    fn thresholds_follow_the_quantile_and_margins() {
+        let mut rng = ChaCha8Rng::seed_from_u64(6);
+        let l = taught(&mut rng);
+        let base = Thresholds::calibrate(&l.memory, &RejectConfig::default());
+        let wider = Thresholds::calibrate(
+            &l.memory,
+            &RejectConfig {
+                margin: 1.25,
+                ..Default::default()
+            },
+        );
+        for (c, t) in &base.per_concept {
+            assert!((t - 1.0 - wider.of(*c)).abs() < 1e-9);
+        }
+        // A lone exemplar takes its own score minus `single_margin`.
+        let mut one = Learner::new(l.memory.config.clone(), 1);
+        let mut t = OracleTeacher::new();
+        t.present("right");
+        let x = stroke(&mut rng, 3.0, 0.0, 30);
+        one.observe(&x, &mut t).unwrap();
+        let th = Thresholds::calibrate(&one.memory, &RejectConfig::default());
+        let own = per_frame(one.memory.models[0].hmm.log_likelihood(&x), x.len());
+        assert!((th.of(1) - (own - 1.6)).abs() < 1e-9);
+        assert_eq!(Thresholds::default().of(1), f64::NEG_INFINITY);
+        // An empty memory decides nothing.
+        let empty = Learner::new(l.memory.config.clone(), 1);
+        let d = decide(&empty.memory, &th, &[], 30);
+        assert_eq!((d.best, d.recognized), (None, None));
+    }
+}
