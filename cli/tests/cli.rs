@@ -24,6 +24,54 @@ fn run(cmd: &mut Command) -> Output {
 }
 
 #[test]
+fn eval_with_unseen_concepts_rejects_most_of_their_demos_and_few_taught_ones() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("open");
+    run(bin()
+        .args([
+            "eval",
+            "--seed",
+            "1",
+            "--unseen-concepts",
+            "2",
+            "--no-baselines",
+        ])
+        .arg("--data")
+        .arg(sample())
+        .arg("--out")
+        .arg(&out));
+    let r: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out.join("report.json")).unwrap()).unwrap();
+    let o = &r["open_set"];
+    let unseen: Vec<&str> = o["unseen_concepts"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|c| c.as_str().unwrap())
+        .collect();
+    assert_eq!(unseen.len(), 2);
+    // Unseen concepts are never taught: no prototype of theirs in any fold.
+    for fold in r["prototypes_per_concept"].as_array().unwrap() {
+        assert!(unseen.iter().all(|c| fold.get(*c).is_none()), "{fold}");
+    }
+    // Every demo is tested once: the unseen concepts' demos and the taught ones.
+    let n = |k: &str| o[k].as_u64().unwrap();
+    assert!(n("unseen_demos") > 0);
+    assert_eq!(n("unseen_demos") + n("taught_demos"), 200);
+    let f = |k: &str| o[k].as_f64().unwrap();
+    assert!(f("unseen_rejected") >= 0.6, "{o}");
+    assert!(f("taught_rejected") <= 0.15, "{o}");
+    assert!(f("taught_accuracy") <= f("taught_accuracy_without_rejection"));
+    let curve = o["trade_off"].as_array().unwrap();
+    assert_eq!(curve.first().unwrap()["unseen_rejected"], 0.0);
+    assert_eq!(curve.last().unwrap()["taught_rejected"], 1.0);
+    assert!(out.join("open_set.svg").exists());
+    assert!(std::fs::read_to_string(out.join("report.md"))
+        .unwrap()
+        .contains("## Open set: 2 concepts never taught"));
+}
+
+#[test]
 fn eval_on_relational_reaches_the_accuracy_and_writes_every_artefact() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("eval");
@@ -253,6 +301,16 @@ fn bad_input_gets_an_error_naming_the_file_line_or_argument() {
                 "2".into(),
             ],
             "--teacher-error".into(),
+        ),
+        (
+            vec![
+                "eval".into(),
+                "--data".into(),
+                sample().display().to_string(),
+                "--unseen-concepts".into(),
+                "5".into(),
+            ],
+            "--unseen-concepts 5 leaves fewer than 2 of the data's 6 concepts".into(),
         ),
         (
             vec![
