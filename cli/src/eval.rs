@@ -115,12 +115,13 @@ pub fn run_eval(a: EvalArgs) -> Result<()> {
     eval::prepare_dir(&a.out)?;
     let mut outputs = Outputs::new("eval", a.force);
     outputs.input(&a.data)?;
-    let files: &[&str] = match a.protocol {
-        ProtocolArg::KFold => &eval::REPORT_FILES,
-        ProtocolArg::UserDependent => &eval::CURVE_FILES,
-        ProtocolArg::UserIndependent => &eval::subject_report::SubjectsReport::FILES,
+    let owned = |files: &[&str]| files.iter().map(|f| f.to_string()).collect::<Vec<_>>();
+    let files = match a.protocol {
+        ProtocolArg::KFold => owned(&eval::REPORT_FILES),
+        ProtocolArg::UserDependent => eval::curve_files(&a.per_class),
+        ProtocolArg::UserIndependent => owned(&eval::subject_report::SubjectsReport::FILES),
     };
-    for name in files {
+    for name in &files {
         outputs.claim(&a.out.join(name))?;
     }
     let threads = a

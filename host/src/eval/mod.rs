@@ -22,7 +22,10 @@ use crate::hmm::{GaussianHmm, HmmError, Sequence};
 use crate::learner::reject::{self, RejectConfig, Thresholds};
 use crate::learner::{Learner, LearnerConfig, ModelKind, NoisyTeacher, OracleTeacher};
 use crate::progress::Progress;
-pub use write::{prepare_dir, write_report, WriteError, CURVE_FILES, REPORT_FILES};
+pub use write::{
+    curve_files, open_set_curve_file, prepare_dir, write_report, WriteError, CURVE_FILES,
+    REPORT_FILES,
+};
 
 /// What an evaluation runs.
 #[derive(Clone, Debug)]

@@ -32,13 +32,15 @@ pub enum WriteError {
 }
 
 /// The files [`write_report`] writes into its folder (a command claims them before the work).
-pub const REPORT_FILES: [&str; 6] = [
+/// `open_set.svg` is written only by an open-set run (`--unseen-concepts`).
+pub const REPORT_FILES: [&str; 7] = [
     "report.json",
     "report.md",
     "first_reinforcement.svg",
     "memory.svg",
     "proto_symbols.svg",
     "confusion.svg",
+    "open_set.svg",
 ];
 
 /// The files [`CurveReport::write`] writes into its folder.
@@ -48,6 +50,19 @@ pub const CURVE_FILES: [&str; 4] = [
     "learning_curve.svg",
     "punishments.svg",
 ];
+
+/// An open-set learning curve's figure at `k` demos per concept, one per k.
+pub fn open_set_curve_file(k: usize) -> String {
+    format!("open_set_k{k}.svg")
+}
+
+/// Every file [`CurveReport::write`] may write for these demos per concept: [`CURVE_FILES`] and, for an
+/// open-set run, [`open_set_curve_file`] of every k.
+pub fn curve_files(per_class: &[usize]) -> Vec<String> {
+    let mut files: Vec<String> = CURVE_FILES.iter().map(|f| f.to_string()).collect();
+    files.extend(per_class.iter().map(|&k| open_set_curve_file(k)));
+    files
+}
 
 /// Makes `dir` ready for a report before any work is done, so that an `--out` naming a file (or a folder
 /// that cannot be made) fails at once rather than after the whole evaluation.
@@ -110,7 +125,7 @@ impl CurveReport {
         curve_plots::punishments(&p, self).map_err(plot(p.clone()))?;
         for c in &self.per_class {
             if let Some(o) = &c.open_set {
-                let p = dir.join(format!("open_set_k{}.svg", c.k));
+                let p = dir.join(open_set_curve_file(c.k));
                 super::open_set::plot(&p, o).map_err(plot(p.clone()))?;
             }
         }

@@ -323,11 +323,6 @@ impl Learner {
     /// rules only LTM prototypes count once any exists (WM exemplars before); under [`Rules::AllModels`]
     /// every model does.
     pub fn concept_ranking(&self, scores: &[(ModelId, f64)]) -> Vec<ConceptScore> {
-        let kinds: &[ModelKind] = match self.memory.config.rules {
-            Rules::Paper if self.memory.ltm_size() > 0 => &[ModelKind::Prototype],
-            Rules::Paper => &[ModelKind::Exemplar],
-            Rules::AllModels => &[ModelKind::Prototype, ModelKind::Exemplar],
-        };
-        rank_concepts(&self.memory, scores, kinds)
+        rank_concepts(&self.memory, scores, self.memory.ranked_kinds())
     }
 }

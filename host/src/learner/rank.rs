@@ -5,6 +5,19 @@ use std::collections::HashMap;
 
 use super::ids::{ConceptId, ModelId};
 use super::memory::{Memory, ModelKind};
+use super::Rules;
+
+impl Memory {
+    /// The kinds of model recall ranks under the memory's rules: under the paper's, only LTM prototypes
+    /// once any exists (WM exemplars before); under [`Rules::AllModels`], every model.
+    pub fn ranked_kinds(&self) -> &'static [ModelKind] {
+        match self.config.rules {
+            Rules::Paper if self.ltm_size() > 0 => &[ModelKind::Prototype],
+            Rules::Paper => &[ModelKind::Exemplar],
+            Rules::AllModels => &[ModelKind::Prototype, ModelKind::Exemplar],
+        }
+    }
+}
 
 /// One concept's standing for a demo: its best model among the kinds ranked, and that model's score.
 #[derive(Clone, Copy, Debug, PartialEq)]

@@ -17,7 +17,7 @@ use serde::{Deserialize, Serialize};
 
 use super::ids::{ConceptId, ModelId};
 use super::memory::{Memory, ModelKind};
-use super::Rules;
+use super::rank::rank_concepts;
 
 /// How thresholds are calibrated.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
@@ -45,17 +45,6 @@ pub fn per_frame(log_likelihood: f64, frames: usize) -> f64 {
     log_likelihood / frames.max(1) as f64
 }
 
-/// The kinds of model recall ranks under `rules`, given the memory (the paper's: prototypes once LTM
-/// holds any).
-pub fn ranked_kinds(mem: &Memory) -> &'static [ModelKind] {
-    match mem.config.rules {
-        Rules::Paper if mem.ltm_size() > 0 => &[ModelKind::Prototype],
-        Rules::Paper => &[ModelKind::Exemplar],
-        #[allow(unreachable_patterns)]
-        _ => &[ModelKind::Prototype, ModelKind::Exemplar],
-    }
-}
-
 /// Every concept's threshold on the per-frame score of its best model.
 #[derive(Clone, Debug, Default, PartialEq, Serialize)]
 pub struct Thresholds {
@@ -66,7 +55,7 @@ pub struct Thresholds {
 impl Thresholds {
     /// Calibrates every concept of `mem` from the demos it keeps.
     pub fn calibrate(mem: &Memory, cfg: &RejectConfig) -> Thresholds {
-        let kinds = ranked_kinds(mem);
+        let kinds = mem.ranked_kinds();
         let mut per_concept = BTreeMap::new();
         for c in &mem.concepts {
             let models: Vec<_> = mem
@@ -126,31 +115,16 @@ pub struct Decision {
     pub margin: f64,
 }
 
-/// Decides on one demo: the best concept as recall ranks them, rejected when below its threshold.
+/// Decides on one demo: the best concept as recall ranks them ([`Memory::ranked_kinds`], ties to the lower
+/// model id), rejected when its per-frame score is below its threshold.
 pub fn decide(
     mem: &Memory,
     thresholds: &Thresholds,
     scores: &[(ModelId, f64)],
     frames: usize,
 ) -> Decision {
-    let kinds = ranked_kinds(mem);
-    let mut best: BTreeMap<ConceptId, (f64, ModelId)> = BTreeMap::new();
-    for &(id, ll) in scores {
-        let Some(m) = mem.model(id) else { continue };
-        if !kinds.contains(&m.kind) {
-            continue;
-        }
-        let s = per_frame(ll, frames);
-        let e = best.entry(m.concept).or_insert((s, id));
-        // Equal scores go to the lower model id, as recall breaks ties.
-        if s > e.0 || (s == e.0 && id < e.1) {
-            *e = (s, id);
-        }
-    }
-    let mut ranked: Vec<(ConceptId, f64, ModelId)> =
-        best.into_iter().map(|(c, (s, m))| (c, s, m)).collect();
-    ranked.sort_by(|a, b| b.1.total_cmp(&a.1).then(a.2.cmp(&b.2)));
-    let Some(&(concept, score, model)) = ranked.first() else {
+    let ranked = rank_concepts(mem, scores, mem.ranked_kinds());
+    let Some(best) = ranked.first() else {
         return Decision {
             best: None,
             recognized: None,
@@ -158,12 +132,15 @@ pub fn decide(
             margin: 0.0,
         };
     };
-    let slack = score - thresholds.of(concept);
+    let score = per_frame(best.log_likelihood, frames);
+    let slack = score - thresholds.of(best.concept);
     Decision {
-        best: Some((concept, model)),
-        recognized: (slack >= 0.0).then_some(concept),
+        best: Some((best.concept, best.model)),
+        recognized: (slack >= 0.0).then_some(best.concept),
         slack,
-        margin: ranked.get(1).map_or(f64::INFINITY, |r| score - r.1),
+        margin: ranked.get(1).map_or(f64::INFINITY, |r| {
+            score - per_frame(r.log_likelihood, frames)
+        }),
     }
 }
 
