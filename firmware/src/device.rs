@@ -16,7 +16,7 @@ use crate::hal::{Clock, Flash, Pwm};
 use crate::keystore::{KeyState, COUNTER_LEASE};
 use crate::player::{InvalidPlayerConfig, Player, PlayerConfig};
 use crate::scorer::Scorer;
-use crate::storage::{LayoutError, Storage, StorageLayout};
+use crate::storage::{Admission, LayoutError, Storage, StorageLayout};
 use crate::{BestGuess, CHANNELS, FIRMWARE_VERSION, MAX_DIM, MAX_MODELS, MAX_PROGRAMS, MAX_STATES};
 
 #[derive(Debug, Clone, Copy)]
@@ -461,9 +461,13 @@ impl<F: Flash, P: Pwm, C: Clock> Device<F, P, C> {
                 self.slots(kind).verify(self.storage.flash())?;
                 Response::Ok
             }
-            Request::TableActivate(kind) => {
+            Request::TableActivate(kind) | Request::TableActivateRollback(kind) => {
+                let admission = Admission {
+                    auth: self.gate.authenticator(),
+                    rollback: matches!(request, Request::TableActivateRollback(_)),
+                };
                 let (slots, flash) = self.storage.slots_mut(kind);
-                slots.activate(flash)?;
+                slots.activate(flash, admission)?;
                 // The old table's bytes are no longer what is active: end what used them.
                 match kind {
                     TableKind::Models => self.demo = None,
@@ -517,14 +521,16 @@ impl<F: Flash, P: Pwm, C: Clock> Device<F, P, C> {
                         .scorer
                         .frames()
                         .is_multiple_of(demo.report_every as u32);
-                match self.scorer.best(&table).filter(|_| due) {
-                    Some((score, name)) => {
+                match due.then(|| self.scorer.best(&table)).flatten() {
+                    Some((score, decision, name)) => {
                         let mut n = heapless::String::new();
                         let _ = n.push_str(name);
                         Response::Guess(BestGuess {
                             frames: self.scorer.frames(),
                             score,
                             name: n,
+                            recognized: decision.recognized,
+                            margin: decision.margin,
                         })
                     }
                     None => return Ok(None),

@@ -3,8 +3,9 @@
 //!
 //! * Open to anyone: `Hello`, `TableStatus`, `TableVerify`, `DeviceInfo`, and `Stop`, which is carried out even when its
 //!   signature is wrong or replayed.
-//! * Changes (`TableBegin`, `TableChunk`, `TableActivate`, `Play`) need a valid signature, except in the
-//!   provisioning state; a device without a key refuses them (`NoKey`) until it is provisioned.
+//! * Changes (`TableBegin`, `TableChunk`, `TableActivate`, `TableActivateRollback`, `Play`) need a valid
+//!   signature, except in the provisioning state; a device without a key refuses them (`NoKey`) until it is
+//!   provisioned.
 //! * Scoring (`DemoBegin`, `Frame`, `DemoEnd`) is open, except that a demonstration begun by a signed
 //!   request is the signed host's: unsigned requests cannot reset, feed or end it.
 //! * `SetKey` is taken only in the provisioning state, which it ends.
@@ -38,9 +39,10 @@ pub fn need(request: &Request) -> Need {
         | Request::TableVerify(_)
         | Request::DeviceInfo
         | Request::Stop => Need::Nothing,
-        Request::TableBegin(_) | Request::TableChunk(_) | Request::TableActivate(_) => {
-            Need::Signature
-        }
+        Request::TableBegin(_)
+        | Request::TableChunk(_)
+        | Request::TableActivate(_)
+        | Request::TableActivateRollback(_) => Need::Signature,
         Request::Play(_) => Need::Signature,
         Request::DemoBegin(_) | Request::Frame(_) | Request::DemoEnd => Need::DemoOwner,
         Request::SetKey(_) => Need::Provisioning,

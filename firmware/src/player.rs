@@ -1,6 +1,7 @@
-//! The player: 8 servo channels at 50 Hz, keyframes interpolated linearly, every pulse clamped to its
-//! channel's range and slew limit, stop at once, and a watchdog that walks the strings to the rest pose
-//! (at a lower rate) when the link falls silent during playback.
+//! The player: 8 servo channels at 50 Hz, keyframes interpolated linearly in time (each segment as long as
+//! the motor table says), every pulse clamped to its channel's range and slew limit, stop at once, and a
+//! watchdog that walks the strings to the rest pose (at a lower rate) when the link falls silent during
+//! playback.
 
 use marionette_protocol::table::MotorProgram;
 use marionette_protocol::CHANNELS;
@@ -153,21 +154,20 @@ impl Player {
         self.state = PlayerState::Idle;
     }
 
-    /// The target of the current program at `now_us`; `None` once it is over.
+    /// The target of the current program `elapsed_us` after it started, interpolated linearly in time
+    /// between the keyframes it lies between (each segment as long as the table says); `None` once it is
+    /// over.
     fn target(program: &MotorProgram<'_>, elapsed_us: u64) -> Option<[u16; CHANNELS]> {
-        let duration_us = program.duration_ms() as u64 * 1000;
-        if elapsed_us >= duration_us {
-            return None;
-        }
-        // Position in keyframes as a fixed-point number: integer part k, fraction num/den.
-        let den = 1_000_000u64;
-        let pos = elapsed_us * program.frame_rate_hz as u64;
-        let (k, num) = ((pos / den) as usize, pos % den);
+        let elapsed_ms = u32::try_from(elapsed_us / 1000).ok()?;
+        let (k, into_ms) = program.position(elapsed_ms)?;
         let (a, b) = (program.keyframe(k), program.keyframe(k + 1));
+        // Fraction of the segment in µs: `into` of `len`. The last keyframe's segment is its hold (b == a).
+        let len = program.segment_ms(k).max(1) as i64 * 1000;
+        let into = (into_ms as i64 * 1000 + (elapsed_us % 1000) as i64).min(len);
         let mut t = [0; CHANNELS];
         for c in 0..CHANNELS {
             let (a, b) = (a[c] as i64, b[c] as i64);
-            t[c] = (a + (b - a) * num as i64 / den as i64) as u16;
+            t[c] = (a + (b - a) * into / len) as u16;
         }
         Some(t)
     }

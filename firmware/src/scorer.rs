@@ -2,8 +2,8 @@
 //! ranked at the end of a demonstration. Which step a model runs (dense scaled, banded scaled, or log
 //! domain; [`crate::forward`], [`crate::banded`]) is decided once per model at [`Scorer::begin`].
 
+use marionette_protocol::recall::{decide, Candidate, Decision};
 use marionette_protocol::table::{ModelTable, ModelView, MAX_MODELS};
-use marionette_protocol::ModelKind;
 use marionette_protocol::{Ranking, Score, MAX_NAME};
 
 use crate::arrays::{Arrays, Scratch, SCRATCH};
@@ -230,26 +230,37 @@ impl Scorer {
         })
     }
 
-    /// What the device recognises so far, by the paper's recall rule: the most likely LTM prototype names
-    /// the concept, and WM exemplars only when no prototype is loaded (ties: lower model id).
-    pub fn best<'t>(&self, table: &ModelTable<'t>) -> Option<(Score, &'t str)> {
-        let mut best: Option<(Score, &'t str)> = None;
-        let mut best_proto: Option<(Score, &'t str)> = None;
+    /// What the device recognises so far, by the table's recall rule ([`decide`], the function the host's
+    /// recall calls too): the model the rule picks, the decision, and the recognised concept's name (empty
+    /// when rejected). `None` when no model is loaded.
+    pub fn best<'t>(&self, table: &ModelTable<'t>) -> Option<(Score, Decision, &'t str)> {
+        // Table index of each candidate, so that `decide`'s choice maps back to its model.
+        let mut index = heapless::Vec::<usize, MAX_MODELS>::new();
+        let mut candidates = heapless::Vec::<Candidate, MAX_MODELS>::new();
         for i in 0..self.count {
-            let (Some(s), Some(m)) = (self.score(table, i), table.model(i)) else {
+            let (Some(m), Some(ll)) = (table.model(i), self.log_likelihood(i)) else {
                 continue;
             };
-            if best.is_none_or(|(b, _)| before(&s, &b)) {
-                best = Some((s, m.name()));
-            }
-            if s.kind == ModelKind::Prototype && best_proto.is_none_or(|(b, _)| before(&s, &b)) {
-                best_proto = Some((s, m.name()));
-            }
+            // At most MAX_MODELS models: the pushes cannot fail.
+            let _ = index.push(i);
+            let _ = candidates.push(Candidate {
+                model_id: m.id,
+                kind: m.kind,
+                concept_id: m.concept_id,
+                calibration: m.calibration,
+                log_likelihood: ll,
+            });
         }
-        best_proto.or(best)
+        let decision = decide(table.recall(), self.frames, candidates.iter().copied());
+        let i = *index.get(decision.best?)?;
+        let name = match decision.recognized {
+            Some(_) => table.model(i).map_or("", |m| m.name()),
+            None => "",
+        };
+        Some((self.score(table, i)?, decision, name))
     }
 
-    /// Every model, best first.
+    /// Every model, best log-likelihood first, and the decision of the table's rule.
     pub fn ranking(&self, table: &ModelTable<'_>) -> Ranking {
         let mut scores = heapless::Vec::new();
         for i in 0..self.count {
@@ -267,13 +278,19 @@ impl Scorer {
             }
         }
         let mut best_name = heapless::String::<MAX_NAME>::new();
-        if let Some(name) = self.best(table).map(|(_, n)| n) {
-            let _ = best_name.push_str(name);
-        }
+        let (recognized, margin) = match self.best(table) {
+            Some((_, decision, name)) => {
+                let _ = best_name.push_str(name);
+                (decision.recognized, decision.margin)
+            }
+            None => (None, 0.0),
+        };
         Ranking {
             frames: self.frames,
             best_name,
             scores,
+            recognized,
+            margin,
         }
     }
 }

@@ -11,7 +11,7 @@
 //! | 7      | 1    | 0                                                  |
 //! | 8      | 4    | table length                                       |
 //! | 12     | 4    | CRC-32 of the table                                |
-//! | 16     | 4    | sequence number (larger is newer)                  |
+//! | 16     | 4    | generation (larger is newer; the device counts it) |
 //! | 20     | 4    | 0                                                  |
 //! | 24     | 4    | CRC-32 of bytes 0..24                              |
 //! | 28     | 4    | 0                                                  |
@@ -20,6 +20,11 @@
 //! structure as read back from flash, and only then programs the header: the header is the commit mark.
 //! At boot a slot counts when its header, CRC and structure are all valid; the newest such slot wins.
 //!
+//! The slot's generation only orders the two slots; the table's own sequence number (chosen by the host,
+//! inside the tagged table) is what `TableStatus` reports and what activation compares: a table whose
+//! sequence is below the active one's is refused unless the host asks for a rollback, and on a device with
+//! a key a table whose trailer tag is not the device's is refused.
+//!
 //! On a flash whose erase stalls the device ([`Flash::erase_stall_ms`] > 0: a chip running its code from
 //! the flash it erases), `begin` does not erase: it answers [`WireError::Busy`] and leaves the erase of
 //! the next sector the table needs due ([`TableSlots::erase_due`]); the board runs it
@@ -27,7 +32,8 @@
 //! Only sectors erased since boot count as erased (a sector that merely reads 0xFF may be a cut erase),
 //! and only the sectors the announced table covers are erased.
 
-use marionette_protocol::table::{ModelTable, MotorTable, TableError};
+use marionette_protocol::auth::Authenticator;
+use marionette_protocol::table::{sequence_of, verify_tag, ModelTable, MotorTable, TableError};
 use marionette_protocol::{crc32, crc32_digest, ActiveTable, TableKind, WireError};
 
 // A slot is a region of the flash (hal.rs), so the key store takes it without importing storage.
@@ -148,6 +154,32 @@ struct Header {
     sequence: u32,
 }
 
+/// The active slot: its index, header, record count and the table's own sequence.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+struct Active {
+    slot: usize,
+    header: Header,
+    count: u16,
+    sequence: u32,
+}
+
+/// What an activation may take besides a valid table.
+#[derive(Debug, Clone, Copy)]
+pub struct Admission<'a> {
+    /// The device's key: the table's tag must be its tag.
+    pub auth: Option<&'a Authenticator>,
+    /// The host asked for a rollback: a lower sequence than the active table's is taken.
+    pub rollback: bool,
+}
+
+impl Admission<'_> {
+    /// A device without a key, no rollback.
+    pub const NO_KEY: Self = Self {
+        auth: None,
+        rollback: false,
+    };
+}
+
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 struct Upload {
     slot: usize,
@@ -201,7 +233,7 @@ pub const BUSY_PLAYING_MS: u16 = 200;
 pub struct TableSlots {
     kind: TableKind,
     slots: [Slot; 2],
-    active: Option<(usize, Header, u16)>,
+    active: Option<Active>,
     upload: Option<Upload>,
     /// Slot and how many bytes from its base were erased since boot and not programmed since.
     erased: Option<(usize, usize)>,
@@ -214,14 +246,14 @@ pub struct TableSlots {
 impl TableSlots {
     /// Finds the newest valid slot in `flash` (the boot-time scan).
     pub fn mount(kind: TableKind, slots: [Slot; 2], flash: &impl Flash) -> Self {
-        let mut active = None;
+        let mut active: Option<Active> = None;
         for (i, slot) in slots.iter().enumerate() {
-            if let Some((h, count)) = Self::check(kind, *slot, flash.read()) {
-                // Newer by serial-number arithmetic, so the sequence may wrap.
-                if active.is_none_or(|(_, a, _): (usize, Header, u16)| {
-                    (h.sequence.wrapping_sub(a.sequence) as i32) > 0
+            if let Some(found) = Self::check(kind, i, *slot, flash.read()) {
+                // Newer by serial-number arithmetic, so the generation may wrap.
+                if active.is_none_or(|a| {
+                    (found.header.sequence.wrapping_sub(a.header.sequence) as i32) > 0
                 }) {
-                    active = Some((i, h, count));
+                    active = Some(found);
                 }
             }
         }
@@ -237,7 +269,7 @@ impl TableSlots {
     }
 
     /// A slot's header if the whole slot is valid.
-    fn check(kind: TableKind, slot: Slot, mem: &[u8]) -> Option<(Header, u16)> {
+    fn check(kind: TableKind, index: usize, slot: Slot, mem: &[u8]) -> Option<Active> {
         let b = mem.get(slot.base..slot.base + slot.size)?;
         let valid = b[..4] == SLOT_MAGIC
             && u16::from_le_bytes([b[4], b[5]]) == SLOT_VERSION
@@ -255,7 +287,13 @@ impl TableSlots {
         if crc32(table) != h.crc {
             return None;
         }
-        validate_table(kind, table).ok().map(|count| (h, count))
+        let count = validate_table(kind, table).ok()?;
+        Some(Active {
+            slot: index,
+            header: h,
+            count,
+            sequence: sequence_of(table)?,
+        })
     }
 
     /// Largest table a slot takes.
@@ -265,18 +303,18 @@ impl TableSlots {
 
     /// The active table's bytes, read in place.
     pub fn active<'f>(&self, flash: &'f impl Flash) -> Option<&'f [u8]> {
-        let (i, h, _) = self.active?;
-        let base = self.slots[i].base + SLOT_HEADER;
-        flash.read().get(base..base + h.len as usize)
+        let a = self.active?;
+        let base = self.slots[a.slot].base + SLOT_HEADER;
+        flash.read().get(base..base + a.header.len as usize)
     }
 
     /// Identity of the active table.
     pub fn status(&self) -> Option<ActiveTable> {
-        self.active.map(|(_, h, count)| ActiveTable {
-            sequence: h.sequence,
-            len: h.len,
-            crc: h.crc,
-            count,
+        self.active.map(|a| ActiveTable {
+            sequence: a.sequence,
+            len: a.header.len,
+            crc: a.header.crc,
+            count: a.count,
         })
     }
 
@@ -304,7 +342,7 @@ impl TableSlots {
             });
         }
         let slot = match self.active {
-            Some((0, _, _)) => 1,
+            Some(Active { slot: 0, .. }) => 1,
             _ => 0,
         };
         let s = self.slots[slot];
@@ -416,8 +454,8 @@ impl TableSlots {
         Ok(end)
     }
 
-    /// Checks the upload as it is in flash: complete, CRC as announced, structure valid.
-    pub fn verify(&self, flash: &impl Flash) -> Result<u16, WireError> {
+    /// The upload's bytes in flash, once complete and with the announced CRC.
+    fn uploaded<'f>(&self, flash: &'f impl Flash) -> Result<&'f [u8], WireError> {
         let up = self.upload.ok_or(WireError::Unexpected)?;
         if up.received != up.len {
             return Err(WireError::Incomplete {
@@ -439,16 +477,47 @@ impl TableSlots {
                 actual,
             });
         }
+        Ok(table)
+    }
+
+    /// Checks the upload as it is in flash: complete, CRC as announced, structure valid.
+    pub fn verify(&self, flash: &impl Flash) -> Result<u16, WireError> {
+        let table = self.uploaded(flash)?;
         validate_table(self.kind, table).map_err(WireError::Table)
     }
 
-    /// Verifies the upload, then programs its header: from then on it is the active table.
-    pub fn activate(&mut self, flash: &mut impl Flash) -> Result<ActiveTable, WireError> {
-        self.verify(flash)?;
+    /// As [`TableSlots::verify`], then the tag (with the device's key) and the sequence (not below the
+    /// active table's, unless a rollback is asked for).
+    fn admit(&self, flash: &impl Flash, admission: Admission<'_>) -> Result<u16, WireError> {
+        let table = self.uploaded(flash)?;
+        let count = validate_table(self.kind, table).map_err(WireError::Table)?;
+        if let Some(auth) = admission.auth {
+            if !verify_tag(table, auth) {
+                return Err(WireError::TableTag(self.kind));
+            }
+        }
+        let offered = sequence_of(table).ok_or(WireError::Flash)?;
+        if let Some(a) = self.active {
+            if offered < a.sequence && !admission.rollback {
+                return Err(WireError::RolledBack {
+                    active: a.sequence,
+                    offered,
+                });
+            }
+        }
+        Ok(count)
+    }
+
+    /// Verifies the upload (structure, then the tag and the sequence as `admission` says), then programs its
+    /// header: from then on it is the active table. On any error the active table stays.
+    pub fn activate(
+        &mut self,
+        flash: &mut impl Flash,
+        admission: Admission<'_>,
+    ) -> Result<ActiveTable, WireError> {
+        self.admit(flash, admission)?;
         let up = self.upload.take().ok_or(WireError::Unexpected)?;
-        let sequence = self
-            .active
-            .map_or(1, |(_, h, _)| h.sequence.wrapping_add(1));
+        let sequence = self.active.map_or(1, |a| a.header.sequence.wrapping_add(1));
         let header = header_bytes(
             self.kind,
             Header {
@@ -461,15 +530,15 @@ impl TableSlots {
             .program(self.slots[up.slot].base, &header)
             .map_err(flash_error)?;
         // Read back what the next boot will see.
-        let (h, count) =
-            Self::check(self.kind, self.slots[up.slot], flash.read()).ok_or(WireError::Flash)?;
-        self.active = Some((up.slot, h, count));
-        Ok(ActiveTable {
-            sequence: h.sequence,
-            len: h.len,
-            crc: h.crc,
-            count,
-        })
+        let found = Self::check(self.kind, up.slot, self.slots[up.slot], flash.read())
+            .ok_or(WireError::Flash)?;
+        self.active = Some(found);
+        Ok(self.status().unwrap_or(ActiveTable {
+            sequence: found.sequence,
+            len: found.header.len,
+            crc: found.header.crc,
+            count: found.count,
+        }))
     }
 }
 

@@ -10,7 +10,7 @@ use marionette_firmware::{Device, PlayerConfig, PlayerState, StorageLayout};
 use marionette_protocol::auth::{Authenticator, Key, MAC_LEN};
 use marionette_protocol::frame::{decode_body, encode_packet};
 use marionette_protocol::signed::{encode_signed_request, open_response};
-use marionette_protocol::table::{motor_table, table_chunks, ProgramSpec};
+use marionette_protocol::table::{motor_table, seal, table_chunks, ProgramSpec};
 use marionette_protocol::*;
 
 type Dev<'a> = Device<FakeNor<'a>, RecordingPwm, TestClock>;
@@ -102,20 +102,33 @@ impl Host {
     }
 }
 
+/// `table` with the tag of `KEY`, as the device's owner sends it.
+fn owned(mut table: Vec<u8>) -> Vec<u8> {
+    seal(
+        &mut table,
+        1,
+        Some(&Authenticator::new(&Key::from_bytes(KEY))),
+    )
+    .unwrap();
+    table
+}
+
 fn motor() -> Vec<u8> {
     let kf = [[1200u16; 8], [1800; 8]];
-    motor_table(&[ProgramSpec {
-        concept_id: 2,
-        frame_rate_hz: 2,
-        keyframes: &kf,
-    }])
-    .unwrap()
+    owned(
+        motor_table(&[ProgramSpec {
+            concept_id: 2,
+            timing: marionette_protocol::table::Timing::from_rate_hz(2),
+            keyframes: &kf,
+        }])
+        .unwrap(),
+    )
 }
 
 fn models() -> Vec<u8> {
     let mut rng = Rng(5);
     let hmms: Vec<Hmm> = (0..3).map(|_| Hmm::random(&mut rng, 3, 2, false)).collect();
-    table_of(&hmms)
+    owned(table_of(&hmms))
 }
 
 const UNAUTH_MISSING: Option<Response> = Some(Response::Error(WireError::Unauthenticated(
@@ -424,11 +437,11 @@ fn only_the_signed_host_keeps_a_program_in_motion() {
     let kf: Vec<[u16; 8]> = (0..9).map(|k| [1200 + 50 * k as u16; 8]).collect();
     let long = motor_table(&[ProgramSpec {
         concept_id: 2,
-        frame_rate_hz: 1,
+        timing: marionette_protocol::table::Timing::from_rate_hz(1),
         keyframes: &kf,
     }])
     .unwrap();
-    for r in table_chunks(TableKind::Motor, &long) {
+    for r in table_chunks(TableKind::Motor, &owned(long)) {
         host.request(&mut dev, &r);
     }
     let hello = Request::Hello(Hello {

@@ -84,13 +84,13 @@ fn a_stale_host_gets_a_version_mismatch() {
     let mut mem = vec![0xFF; SMALL.end()];
     let mut dev = device(&mut mem, SMALL);
     let r = dev.handle(Request::Hello(Hello {
-        protocol_version: 3,
+        protocol_version: 4,
     }));
     assert_eq!(
         r,
         Some(Response::Error(WireError::VersionMismatch {
-            device: 2,
-            host: 3
+            device: 3,
+            host: 4
         }))
     );
     // A packet whose header says version 0.
@@ -106,7 +106,7 @@ fn a_stale_host_gets_a_version_mismatch() {
         (h.tag, r),
         (
             5,
-            Response::Error(WireError::VersionMismatch { device: 2, host: 0 })
+            Response::Error(WireError::VersionMismatch { device: 3, host: 0 })
         )
     );
 }
@@ -127,7 +127,7 @@ fn upload_score_and_play_over_the_serial_port() {
     let kf = [[1200u16; 8], [1800; 8]];
     let motor = motor_table(&[ProgramSpec {
         concept_id: 2,
-        frame_rate_hz: 2,
+        timing: marionette_protocol::table::Timing::from_rate_hz(2),
         keyframes: &kf,
     }])
     .unwrap();
@@ -273,9 +273,11 @@ fn a_malformed_table_upload_gets_an_error_reply_and_the_old_table_stays() {
     }
     let before = dev.storage().models.status().unwrap();
     let mut bad = good.clone();
-    bad[good.len() - 3] = 0xFF; // a NaN in the last log normaliser
-    bad[good.len() - 2] = 0xFF;
-    bad[good.len() - 1] = 0xFF;
+    // A NaN in the last log normaliser, just before the trailer.
+    let end = good.len() - marionette_protocol::table::TRAILER_LEN;
+    bad[end - 3] = 0xFF;
+    bad[end - 2] = 0xFF;
+    bad[end - 1] = 0xFF;
     let replies: Vec<_> = table_chunks(TableKind::Models, &bad)
         .into_iter()
         .map(|r| dev.handle(r))
@@ -360,7 +362,7 @@ proptest! {
             dev.handle(r);
         }
         let kf = [[1500u16; 8]];
-        let motor = motor_table(&[ProgramSpec { concept_id: 1, frame_rate_hz: 5, keyframes: &kf }]).unwrap();
+        let motor = motor_table(&[ProgramSpec { concept_id: 1, timing: marionette_protocol::table::Timing::from_rate_hz(5), keyframes: &kf }]).unwrap();
         for r in table_chunks(TableKind::Motor, &motor) {
             dev.handle(r);
         }
@@ -409,7 +411,7 @@ fn the_watchdog_rests_the_strings_when_the_host_falls_silent() {
     let kf = [[2000u16; 8]; 50];
     let motor = motor_table(&[ProgramSpec {
         concept_id: 4,
-        frame_rate_hz: 1,
+        timing: marionette_protocol::table::Timing::from_rate_hz(1),
         keyframes: &kf,
     }])
     .unwrap();

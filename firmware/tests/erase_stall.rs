@@ -6,7 +6,9 @@ mod common;
 
 use common::{table_of, Hmm, RecordingPwm, Rng, TestClock};
 use marionette_firmware::fake_flash::FakeNor;
-use marionette_firmware::storage::{StorageLayout, TableSlots, BUSY_PLAYING_MS, SLOT_HEADER};
+use marionette_firmware::storage::{
+    Admission, StorageLayout, TableSlots, BUSY_PLAYING_MS, SLOT_HEADER,
+};
 use marionette_firmware::{Device, Flash, FlashError, PlayerConfig};
 use marionette_protocol::{crc32, table::table_chunks, Request, Response, TableKind, WireError};
 
@@ -94,7 +96,7 @@ fn begin_answers_busy_and_erases_one_needed_sector_per_round() {
     for (i, c) in table.chunks(512).enumerate() {
         slots.chunk(&mut flash, (i * 512) as u32, c).unwrap();
     }
-    slots.activate(&mut flash).unwrap();
+    slots.activate(&mut flash, Admission::NO_KEY).unwrap();
     assert_eq!(slots.active(&flash), Some(&table[..]));
     // Only the two sectors the table covers were erased, not the slot's four.
     assert_eq!(flash.erased, vec![0, SECTOR]);

@@ -24,7 +24,7 @@ fn wide() -> PlayerConfig {
 fn program_table(keyframes: &[[u16; 8]], rate: u16) -> Vec<u8> {
     motor_table(&[ProgramSpec {
         concept_id: 1,
-        frame_rate_hz: rate,
+        timing: marionette_protocol::table::Timing::from_rate_hz(rate),
         keyframes,
     }])
     .unwrap()
@@ -193,4 +193,38 @@ proptest! {
             }
         }
     }
+}
+
+#[test]
+fn each_segment_takes_the_time_the_table_gives_it() {
+    // 1000 -> 2000 in 100 ms, then 2000 -> 1000 in 200 ms, then the last pose held 60 ms.
+    let kf = [[1000; 8], [2000; 8], [1000; 8]];
+    let d = [100, 200, 60];
+    let bytes = motor_table(&[ProgramSpec {
+        concept_id: 1,
+        timing: marionette_protocol::table::Timing::PerKeyframe(&d),
+        keyframes: &kf,
+    }])
+    .unwrap();
+    let t = MotorTable::parse(&bytes).unwrap();
+    let mut pwm = RecordingPwm::default();
+    let mut p = Player::new(wide()).unwrap();
+    p.play(1, 0);
+    let mut states = Vec::new();
+    for k in 0..20u64 {
+        let now = k * SERVO_FRAME_US;
+        assert!(p.tick(t.find(1), now, now, &mut pwm));
+        states.push(p.state());
+    }
+    let ch0: Vec<u16> = pwm.0.borrow().iter().map(|f| f[0]).collect();
+    assert_eq!(
+        &ch0[..19],
+        &[
+            1000, 1200, 1400, 1600, 1800, 2000, 1900, 1800, 1700, 1600, 1500, 1400, 1300, 1200,
+            1100, 1000, 1000, 1000, 1000
+        ]
+    );
+    // Playing through the hold (300..360 ms), over after it.
+    assert!(matches!(states[17], PlayerState::Playing { .. }));
+    assert_eq!(states[18], PlayerState::Idle);
 }

@@ -89,7 +89,7 @@ fn streaming_ranking_matches_the_reference_ranking() {
     // What the device recognises: the best prototype (table_of makes even ids prototypes).
     let proto = want.iter().find(|w| w.0 % 2 == 0).unwrap().0;
     assert_eq!(ranking.best_name, common::NAMES[proto % 6]);
-    let (best, name) = scorer.best(&table).unwrap();
+    let (best, _, name) = scorer.best(&table).unwrap();
     assert_eq!(
         (best.model_id, name),
         (proto as u16, common::NAMES[proto % 6])

@@ -4,10 +4,11 @@ mod common;
 
 use common::{table_of, Hmm, Rng};
 use marionette_firmware::fake_flash::FakeNor;
-use marionette_firmware::storage::{Storage, StorageLayout, SLOT_HEADER};
+use marionette_firmware::storage::{Admission, Storage, StorageLayout, SLOT_HEADER};
 use marionette_firmware::{Flash, FlashError};
-use marionette_protocol::table::{motor_table, ProgramSpec};
-use marionette_protocol::{crc32, TableKind, WireError};
+use marionette_protocol::auth::{Authenticator, Key};
+use marionette_protocol::table::{motor_table, seal, ProgramSpec, TABLE_HEADER};
+use marionette_protocol::{crc32, ActiveTable, TableKind, WireError};
 
 const SECTOR: usize = 4096;
 /// Two 64 KiB model slots and two 8 KiB motor slots.
@@ -33,7 +34,7 @@ fn upload<F: Flash>(s: &mut Storage<F>, kind: TableKind, table: &[u8]) -> Result
     for (i, c) in table.chunks(512).enumerate() {
         slots.chunk(flash, (i * 512) as u32, c)?;
     }
-    slots.activate(flash).map(|_| ())
+    slots.activate(flash, Admission::NO_KEY).map(|_| ())
 }
 
 fn active_models<F: Flash>(s: &Storage<F>) -> Option<Vec<u8>> {
@@ -100,6 +101,7 @@ fn upload_activate_and_reboot_keep_the_newest_table() {
     assert!(s.model_table().is_none());
     upload(&mut s, TableKind::Models, &a).unwrap();
     assert_eq!(s.models.status().unwrap().sequence, 1);
+    let b = sealed(b, 2, None);
     upload(&mut s, TableKind::Models, &b).unwrap();
     let st = s.models.status().unwrap();
     assert_eq!((st.sequence, st.count, st.crc), (2, 5, crc32(&b)));
@@ -107,6 +109,95 @@ fn upload_activate_and_reboot_keep_the_newest_table() {
     let s = Storage::mount(FakeNor::new(&mut mem, SECTOR), LAYOUT).unwrap();
     assert_eq!(active_models(&s), Some(b));
     assert_eq!(s.model_table().unwrap().len(), 5);
+}
+
+/// `table` with `sequence` and the tag of `key`.
+fn sealed(mut table: Vec<u8>, sequence: u32, key: Option<&Authenticator>) -> Vec<u8> {
+    seal(&mut table, sequence, key).unwrap();
+    table
+}
+
+/// Uploads `table` and activates it as `admission` says.
+fn upload_as<F: Flash>(
+    s: &mut Storage<F>,
+    table: &[u8],
+    admission: Admission<'_>,
+) -> Result<ActiveTable, WireError> {
+    let (slots, flash) = s.slots_mut(TableKind::Models);
+    slots.begin(flash, table.len() as u32, crc32(table), true)?;
+    slots.chunk(flash, 0, table)?;
+    slots.activate(flash, admission)
+}
+
+#[test]
+fn a_lower_sequence_is_refused_unless_rolled_back_and_survives_a_reboot_as_active() {
+    let mut mem = flash_mem();
+    let (old, new) = (sealed(models(1, 2), 4, None), sealed(models(2, 3), 7, None));
+    let mut s = Storage::mount(FakeNor::new(&mut mem, SECTOR), LAYOUT).unwrap();
+    upload(&mut s, TableKind::Models, &new).unwrap();
+    assert_eq!(
+        upload_as(&mut s, &old, Admission::NO_KEY),
+        Err(WireError::RolledBack {
+            active: 7,
+            offered: 4
+        })
+    );
+    assert_eq!(
+        active_models(&s),
+        Some(new.clone()),
+        "the active table stays"
+    );
+    // The same sequence again is no rollback.
+    assert!(upload_as(&mut s, &new, Admission::NO_KEY).is_ok());
+    let rollback = Admission {
+        auth: None,
+        rollback: true,
+    };
+    let st = upload_as(&mut s, &old, rollback).unwrap();
+    assert_eq!((st.sequence, st.count), (4, 2));
+    // The slot generations, not the sequences, order the slots at boot: the rolled-back table stays active.
+    let s = Storage::mount(FakeNor::new(&mut mem, SECTOR), LAYOUT).unwrap();
+    assert_eq!(active_models(&s), Some(old));
+    assert_eq!(s.models.status().unwrap().sequence, 4);
+}
+
+#[test]
+fn a_keyed_device_takes_only_tables_with_its_tag() {
+    let mut mem = flash_mem();
+    let mine = Authenticator::new(&Key::from_bytes([1; 32]));
+    let other = Authenticator::new(&Key::from_bytes([2; 32]));
+    let keyed = Admission {
+        auth: Some(&mine),
+        rollback: false,
+    };
+    let mut s = Storage::mount(FakeNor::new(&mut mem, SECTOR), LAYOUT).unwrap();
+    let first = sealed(models(1, 2), 1, Some(&mine));
+    upload_as(&mut s, &first, keyed).unwrap();
+    for (what, table) in [
+        ("no tag", sealed(models(2, 2), 2, None)),
+        ("another device's", sealed(models(2, 2), 2, Some(&other))),
+        ("altered after sealing", {
+            let mut t = sealed(models(2, 2), 2, Some(&mine));
+            t[8] = 3;
+            t
+        }),
+    ] {
+        assert_eq!(
+            upload_as(&mut s, &table, keyed),
+            Err(WireError::TableTag(TableKind::Models)),
+            "{what}"
+        );
+        assert_eq!(active_models(&s), Some(first.clone()), "{what}");
+    }
+    let second = sealed(models(2, 2), 2, Some(&mine));
+    assert_eq!(upload_as(&mut s, &second, keyed).unwrap().sequence, 2);
+    // A device without a key ignores the tag.
+    assert!(upload_as(
+        &mut s,
+        &sealed(models(3, 2), 3, Some(&other)),
+        Admission::NO_KEY
+    )
+    .is_ok());
 }
 
 #[test]
@@ -167,7 +258,7 @@ fn oversized_and_malformed_tables_are_refused_and_the_old_one_stays() {
     );
     // Right CRC, broken structure: a model with 0 states.
     let mut bad = models(7, 2);
-    bad[16 + 3] = 0; // record 0 starts after the 8-byte header and two offsets
+    bad[TABLE_HEADER + 8 + 3] = 0; // record 0 starts after the header and two offsets
     let r = upload(&mut s, TableKind::Models, &bad);
     assert!(matches!(r, Err(WireError::Table(_))), "{r:?}");
     // Wrong CRC.
@@ -178,7 +269,7 @@ fn oversized_and_malformed_tables_are_refused_and_the_old_one_stays() {
         .unwrap();
     slots.chunk(flash, 0, &good).unwrap();
     assert_eq!(
-        slots.activate(flash),
+        slots.activate(flash, Admission::NO_KEY),
         Err(WireError::TableCrc {
             expected: crc32(&good) ^ 1,
             actual: crc32(&good)
@@ -199,7 +290,7 @@ fn oversized_and_malformed_tables_are_refused_and_the_old_one_stays() {
     );
     slots.chunk(flash, 0, &[0; 50]).unwrap();
     assert_eq!(
-        slots.activate(flash),
+        slots.activate(flash, Admission::NO_KEY),
         Err(WireError::Incomplete {
             received: 50,
             len: 100
@@ -208,7 +299,7 @@ fn oversized_and_malformed_tables_are_refused_and_the_old_one_stays() {
     // A motor table in the model slots.
     let motor = motor_table(&[ProgramSpec {
         concept_id: 1,
-        frame_rate_hz: 10,
+        timing: marionette_protocol::table::Timing::from_rate_hz(10),
         keyframes: &[[1500; 8]],
     }])
     .unwrap();
@@ -303,7 +394,7 @@ fn chunks_of_any_length_are_programmed_at_aligned_offsets() {
             at += n;
             k += 1;
         }
-        slots.activate(flash).unwrap();
+        slots.activate(flash, Admission::NO_KEY).unwrap();
         assert_eq!(
             active_models(&s),
             Some(table.clone()),

@@ -129,6 +129,7 @@ pub fn sample_model_table(seed: u8) -> Vec<u8> {
             means: &means,
             chol: &chol,
             log_norm: &log_norm,
+            calibration: marionette_protocol::recall::Calibration::DEFAULT,
         })
         .collect();
     model_table(&specs).expect("a valid model table")
@@ -145,7 +146,7 @@ pub fn sample_motor_table(seed: u8) -> Vec<u8> {
     let programs: Vec<ProgramSpec<'_>> = (1..=2u16)
         .map(|concept_id| ProgramSpec {
             concept_id,
-            frame_rate_hz: 10 * seed as u16,
+            timing: marionette_protocol::table::Timing::from_rate_hz(10 * seed as u16),
             keyframes: &frames[..3 + concept_id as usize],
         })
         .collect();

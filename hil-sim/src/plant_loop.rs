@@ -179,7 +179,7 @@ mod tests {
         let keyframes = [[2500u16; CHANNELS], [500; CHANNELS], [2500; CHANNELS]];
         let table = motor_table(&[ProgramSpec {
             concept_id: 3,
-            frame_rate_hz: 2,
+            timing: marionette_protocol::table::Timing::from_rate_hz(2),
             keyframes: &keyframes,
         }])
         .unwrap();

@@ -395,7 +395,7 @@ fn playback_is_recorded_on_the_pwm_outputs_with_device_timestamps() {
     let keyframes = [[1500u16; 8], [1900; 8], [1100; 8]];
     let table = motor_table(&[ProgramSpec {
         concept_id: 4,
-        frame_rate_hz: 5,
+        timing: marionette_protocol::table::Timing::from_rate_hz(5),
         keyframes: &keyframes,
     }])
     .unwrap();

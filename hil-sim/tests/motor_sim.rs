@@ -60,7 +60,7 @@ impl Body for SimBody {
     ) -> Result<Vec<Frame>, MotorError> {
         let table = motor_table(&[ProgramSpec {
             concept_id: 1,
-            frame_rate_hz: rate_hz,
+            timing: marionette_protocol::table::Timing::from_rate_hz(rate_hz),
             keyframes,
         }])
         .map_err(MotorError::Table)?;

@@ -1,8 +1,11 @@
 //! The tables the device is sent: the learner's models (LTM prototypes and WM exemplars, both scored) with
-//! their concepts' names, in the f32 form of `marionette_protocol::table`.
+//! their concepts' names, in the f32 form of `marionette_protocol::table`, and the recall rule and
+//! calibrations the device decides with (`marionette_protocol::recall`, the same decision as the host's).
+//! The link client gives each table its sequence and tag when it uploads it.
 
 use marionette_protocol::message::{Capacities, ModelKind as WireKind};
-use marionette_protocol::table::{model_table, ModelSpec};
+use marionette_protocol::recall::{Calibration, RecallConfig};
+use marionette_protocol::table::{model_table_with, ModelSpec, TableOptions};
 
 use crate::hmm::GaussianHmm;
 use crate::learner::{Memory, Model, ModelKind};
@@ -18,6 +21,7 @@ pub struct ModelArrays {
     means: Vec<f32>,
     chol: Vec<f32>,
     log_norm: Vec<f32>,
+    calibration: Calibration,
 }
 
 /// Why a memory cannot become a table.
@@ -85,7 +89,14 @@ impl ModelArrays {
             means,
             chol,
             log_norm: hmm.states().iter().map(|g| g.log_norm() as f32).collect(),
+            calibration: Calibration::DEFAULT,
         }
+    }
+
+    /// The same model with `calibration` (the default: per-frame log-likelihood, never rejects).
+    pub fn with_calibration(mut self, calibration: Calibration) -> Self {
+        self.calibration = calibration;
+        self
     }
 
     /// Borrowed as the protocol's writer wants it.
@@ -100,6 +111,7 @@ impl ModelArrays {
             means: &self.means,
             chol: &self.chol,
             log_norm: &self.log_norm,
+            calibration: self.calibration,
         }
     }
 }
@@ -119,8 +131,24 @@ fn to_u16(what: &'static str, id: u32) -> Result<u16, TableBuildError> {
 }
 
 /// The models of `mem` that a device with `caps` can hold: every LTM prototype, then the most recent WM
-/// exemplars that fit (by count and table size).
+/// exemplars that fit (by count and table size); the paper's recall rule, default calibrations.
 pub fn model_table_for(mem: &Memory, caps: &Capacities) -> Result<BuiltTable, TableBuildError> {
+    model_table_recall(mem, caps, RecallConfig::default(), |_| Calibration::DEFAULT)
+}
+
+/// As [`model_table_for`], with the recall rule and rejection flag `recall` and each model's calibration
+/// from `calibration`: the device then decides as the host's recall does with the same settings.
+pub fn model_table_recall(
+    mem: &Memory,
+    caps: &Capacities,
+    recall: RecallConfig,
+    calibration: impl Fn(&Model) -> Calibration,
+) -> Result<BuiltTable, TableBuildError> {
+    let options = TableOptions {
+        recall,
+        ..TableOptions::default()
+    };
+    let model_table = |specs: &[ModelSpec<'_>]| model_table_with(&options, specs);
     let arrays = |m: &Model| -> Result<ModelArrays, TableBuildError> {
         let kind = match m.kind {
             ModelKind::Prototype => WireKind::Prototype,
@@ -133,7 +161,8 @@ pub fn model_table_for(mem: &Memory, caps: &Capacities) -> Result<BuiltTable, Ta
             to_u16("concept", m.concept)?,
             name,
             &m.hmm,
-        ))
+        )
+        .with_calibration(calibration(m)))
     };
     let mut chosen: Vec<&Model> = mem.of_kind(ModelKind::Prototype).collect();
     let mut exemplars: Vec<&Model> = mem.of_kind(ModelKind::Exemplar).collect();

@@ -49,6 +49,18 @@ impl Default for ClientConfig {
     }
 }
 
+/// A table as the device took it: sealed with this sequence, this length and CRC (what `TableStatus` reports
+/// once it is active).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Uploaded {
+    /// The sequence it was given.
+    pub sequence: u32,
+    /// Its length in bytes.
+    pub len: u32,
+    /// The CRC-32 of its sealed bytes.
+    pub crc: u32,
+}
+
 /// A connected device: what it said in its hello, and the link to it.
 pub struct Client<T: Transport> {
     transport: T,
@@ -364,7 +376,52 @@ impl<T: Transport> Client<T> {
 
     /// Uploads a whole table and activates it. The device writes it to its inactive slot and switches only
     /// when it is whole and verified, so on any failure its previous table stays active.
-    pub fn upload(&mut self, kind: TableKind, table: &[u8]) -> Result<(), LinkError> {
+    ///
+    /// The table is sealed first ([`marionette_protocol::table::seal`]): its sequence becomes the active
+    /// table's + 1 (asked with `TableStatus`; 1 on an empty device), its tag the device key's (the signer's;
+    /// zeros without one). Returns what the device now holds.
+    pub fn upload(&mut self, kind: TableKind, table: &[u8]) -> Result<Uploaded, LinkError> {
+        let active = self.table_status(kind)?.active;
+        let sequence = active.map_or(1, |a| a.sequence.wrapping_add(1).max(1));
+        self.upload_as(kind, table, sequence, false)
+    }
+
+    /// `table` sealed as this client seals it: with `sequence` and the signer's tag.
+    fn sealed(&self, kind: TableKind, table: &[u8], sequence: u32) -> Result<Vec<u8>, LinkError> {
+        let mut sealed = table.to_vec();
+        let auth = self.signer().map(|s| s.authenticator().clone());
+        marionette_protocol::table::seal(&mut sealed, sequence, auth.as_ref()).map_err(
+            |source| LinkError::BadTable {
+                link: self.describe(),
+                kind,
+                source,
+            },
+        )?;
+        Ok(sealed)
+    }
+
+    /// True when the device's active table of `kind` is `table` (as this client would have sealed it at the
+    /// active sequence): an upload would change nothing.
+    pub fn holds(&mut self, kind: TableKind, table: &[u8]) -> Result<bool, LinkError> {
+        let Some(active) = self.table_status(kind)?.active else {
+            return Ok(false);
+        };
+        let sealed = self.sealed(kind, table, active.sequence)?;
+        Ok(
+            active.len as usize == sealed.len()
+                && active.crc == marionette_protocol::crc32(&sealed),
+        )
+    }
+
+    /// Uploads a table sealed with `sequence` and activates it; with `rollback` the device takes a sequence
+    /// lower than its active table's (`TableActivateRollback`), without it refuses one (`RolledBack`).
+    pub fn upload_as(
+        &mut self,
+        kind: TableKind,
+        table: &[u8],
+        sequence: u32,
+        rollback: bool,
+    ) -> Result<Uploaded, LinkError> {
         let max = match kind {
             TableKind::Models => self.capacities().max_model_table,
             TableKind::Motor => self.capacities().max_motor_table,
@@ -377,13 +434,24 @@ impl<T: Transport> Client<T> {
                 max,
             });
         }
-        let mut reqs = marionette_protocol::table::table_chunks(kind, table);
-        let activate = reqs.pop().expect("table_chunks ends with an activate");
+        let sealed = self.sealed(kind, table, sequence)?;
+        let mut reqs = marionette_protocol::table::table_chunks(kind, &sealed);
+        reqs.pop().expect("table_chunks ends with an activate");
         for r in &reqs {
             self.expect_ok(r)?;
         }
         self.expect_ok(&Request::TableVerify(kind))?;
-        self.expect_ok(&activate)
+        let activate = if rollback {
+            Request::TableActivateRollback(kind)
+        } else {
+            Request::TableActivate(kind)
+        };
+        self.expect_ok(&activate)?;
+        Ok(Uploaded {
+            sequence,
+            len: sealed.len() as u32,
+            crc: marionette_protocol::crc32(&sealed),
+        })
     }
 
     /// Starts streaming a demonstration of `dim`-D frames; the device sends its best guess so far after

@@ -121,6 +121,17 @@ pub enum LinkError {
         /// The device's capacity for it.
         max: usize,
     },
+    /// A table that cannot be sealed (too short, or without its trailer): not a table the writers made.
+    #[error("{link}: the {kind:?} table cannot be sealed")]
+    BadTable {
+        /// The link.
+        link: String,
+        /// Which table.
+        kind: TableKind,
+        /// What is wrong with it.
+        #[source]
+        source: marionette_protocol::table::TableError,
+    },
     /// The counter file could not give a counter for a signed request.
     #[error("{link}: cannot sign the request")]
     Counter {

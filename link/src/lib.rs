@@ -15,7 +15,7 @@ pub mod slcan;
 pub mod transport;
 
 pub use any::{open, open_with, AnyTransport};
-pub use client::{Client, ClientConfig, BUSY_FOR_AT_MOST};
+pub use client::{Client, ClientConfig, Uploaded, BUSY_FOR_AT_MOST};
 pub use error::LinkError;
 pub use hil_sim::HilSim;
 /// Signals for [`EmulatorProcess::stop_with`].

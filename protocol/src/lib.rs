@@ -11,6 +11,7 @@
 //! * [`frame`]: packets, COBS framing and the resynchronising [`FrameDecoder`].
 //! * [`auth`], [`signed`]: the device key, HMAC-SHA256 tags, signed requests and sealed replies.
 //! * [`table`]: the model table (HMMs read in place by the scorer) and the motor table, uploaded in chunks.
+//! * [`recall`]: the recall decision (rule, calibrated scores, rejection, margin) both sides compute.
 //! * [`can`], [`isotp`], [`slcan`]: CAN frames, ISO 15765-2 segmentation, the Lawicel ASCII codec.
 //! * `host` (feature `std`): `Vec`-returning conveniences for the host.
 //!
@@ -27,6 +28,7 @@ pub mod frame;
 pub mod host;
 pub mod isotp;
 pub mod message;
+pub mod recall;
 pub mod signed;
 pub mod slcan;
 pub mod table;
@@ -37,7 +39,7 @@ pub use frame::{
 pub use message::*;
 
 /// Protocol version; a peer with another one gets [`WireError::VersionMismatch`] or [`FrameError::Version`].
-pub const PROTOCOL_VERSION: u16 = 2;
+pub const PROTOCOL_VERSION: u16 = 3;
 /// Largest packet (header + body + CRC) in bytes.
 pub const MAX_PACKET: usize = 1024;
 /// Largest frame on a byte stream: COBS of the largest packet plus the 0x00 delimiter.

@@ -45,6 +45,9 @@ pub enum Request {
     /// Stores the device's key; taken only in the provisioning state (a person held the board's
     /// provisioning input at boot), which it ends. Answered by [`Response::Ok`].
     SetKey(SetKey),
+    /// As [`Request::TableActivate`], and takes a table whose sequence is lower than the active one's
+    /// (an explicit rollback; signed like every change).
+    TableActivateRollback(TableKind),
 }
 
 /// The key a device is provisioned with.
@@ -208,7 +211,7 @@ pub struct TableStatus {
 /// Identity of an active table.
 #[derive(Serialize, Deserialize, Debug, Clone, Copy, PartialEq, Eq)]
 pub struct ActiveTable {
-    /// Sequence number of its slot (grows by one per activation).
+    /// The table's own sequence number (bytes 8..12 of the table, chosen by the host).
     pub sequence: u32,
     /// Length in bytes.
     pub len: u32,
@@ -243,15 +246,19 @@ pub enum ModelKind {
     Exemplar,
 }
 
-/// The model leading so far.
+/// What the device recognises so far, by the table's recall rule ([`crate::recall::decide`]).
 #[derive(Serialize, Deserialize, Debug, Clone, PartialEq)]
 pub struct BestGuess {
     /// Frames scored so far.
     pub frames: u32,
-    /// The leading model.
+    /// The model the rule picks.
     pub score: Score,
-    /// Its concept's name.
+    /// The concept recognised's name; empty when rejected.
     pub name: String<MAX_NAME>,
+    /// The concept recognised; `None` when the model's threshold rejects the demonstration.
+    pub recognized: Option<u16>,
+    /// Its calibrated score minus the best of another concept (`+inf` when no other concept competes).
+    pub margin: f32,
 }
 
 /// The log-likelihood of one model.
@@ -267,15 +274,21 @@ pub struct Score {
     pub log_likelihood: f32,
 }
 
-/// Every loaded model, best first (ties: lower model id first).
+/// Every loaded model, best log-likelihood first (ties: lower model id first), and what the device
+/// recognises by the table's recall rule ([`crate::recall::decide`]).
 #[derive(Serialize, Deserialize, Debug, Clone, PartialEq)]
 pub struct Ranking {
     /// Frames scored.
     pub frames: u32,
-    /// The best model's concept name (empty when no model is loaded).
+    /// The recognised concept's name (empty when rejected or no model is loaded).
     pub best_name: String<MAX_NAME>,
     /// The scores.
     pub scores: Vec<Score, MAX_RANKING>,
+    /// The concept recognised; `None` when rejected or no model is loaded.
+    pub recognized: Option<u16>,
+    /// The recognised (or rejected) concept's calibrated score minus the best of another concept (`+inf`
+    /// when no other concept competes, 0 when no model is loaded).
+    pub margin: f32,
 }
 
 /// Plays a concept.
@@ -365,6 +378,17 @@ pub enum WireError {
         /// The largest counter the device accepted, or the end of its counter lease after a reboot.
         mark: u64,
     },
+    /// The device has a key and the uploaded table's tag is not its tag of the table: a table made for
+    /// another device, or altered. The active table stays.
+    TableTag(TableKind),
+    /// The uploaded table's sequence is lower than the active one's: refused unless the host asks for a
+    /// rollback ([`Request::TableActivateRollback`]). The active table stays.
+    RolledBack {
+        /// Sequence of the active table.
+        active: u32,
+        /// Sequence of the uploaded one.
+        offered: u32,
+    },
 }
 
 /// Why a request was [`WireError::Unauthenticated`]. Never says anything about the key.
@@ -428,6 +452,15 @@ impl core::fmt::Display for WireError {
             Self::Replayed { mark } => write!(
                 f,
                 "replayed: the counter is not above the {mark} the device accepted last"
+            ),
+            Self::TableTag(kind) => write!(
+                f,
+                "the {kind:?} table's tag is not this device's (made for another device, or altered)"
+            ),
+            Self::RolledBack { active, offered } => write!(
+                f,
+                "rolled back: the table's sequence {offered} is below the active table's {active} \
+                 (activate it as an explicit rollback to take it)"
             ),
         }
     }

@@ -75,6 +75,8 @@ fn largest_ranking_fits_a_packet() {
         frames: u32::MAX,
         best_name: heapless::String::try_from("sixteen bytes!!!").unwrap(),
         scores: core::iter::repeat_n(score, MAX_RANKING).collect(),
+        recognized: Some(u16::MAX),
+        margin: f32::MAX,
     };
     let frame = encode_response(255, &Response::Ranking(ranking.clone())).unwrap();
     assert!(frame.len() <= MAX_FRAME);

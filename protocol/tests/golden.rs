@@ -20,7 +20,7 @@ fn hex(name: &str) -> Vec<u8> {
 /// The capacities of the default firmware build (`marionette-firmware`'s `DEFAULT_CAPACITIES`).
 pub fn device_reply() -> Response {
     Response::Hello(HelloReply {
-        protocol_version: 2,
+        protocol_version: 3,
         firmware_version: (0, 1, 0),
         capacities: Capacities {
             max_models: 64,
@@ -65,7 +65,7 @@ fn hello_reply_bytes() {
 
 #[test]
 fn version_mismatch_reply_bytes() {
-    let e = Response::Error(WireError::VersionMismatch { device: 2, host: 3 });
+    let e = Response::Error(WireError::VersionMismatch { device: 3, host: 4 });
     assert_eq!(encode_response(7, &e).unwrap(), hex("MISMATCH_FRAME"));
 }
 
@@ -95,11 +95,17 @@ fn every_vector_of_the_file_is_checked_here() {
             "DEVICE_INFO_FRAME",
             "DEVICE_INFO_REPLY_FRAME",
             "FEATURE_FRAME",
+            "GUESS_REJECTED_PACKET",
             "HELLO_FRAME",
             "HELLO_PACKET",
             "MISMATCH_FRAME",
+            "MODEL_TABLE",
+            "MOTOR_TABLE",
+            "RANKING_PACKET",
             "REPLY_FRAME",
             "REPLY_PACKET",
+            "ROLLBACK_FRAME",
+            "ROLLED_BACK_PACKET",
             "SEALED_OK_PACKET",
             "SEALED_REPLAYED_PACKET",
             "SET_KEY_FRAME",
@@ -129,12 +135,12 @@ fn stale_peer_gets_a_version_error_not_garbage() {
         decode_request(&p),
         Err(FrameError::Version {
             got: 1,
-            expected: 2
+            expected: 3
         })
     );
     let msg = FrameError::Version {
         got: 1,
-        expected: 2,
+        expected: 3,
     }
     .to_string();
     assert!(msg.contains("version 1") && msg.contains("update"), "{msg}");
@@ -231,4 +237,115 @@ fn device_info_bytes() {
 fn busy_reply_bytes() {
     let busy = Response::Error(WireError::Busy { retry_ms: 2000 });
     assert_eq!(encode_response(10, &busy).unwrap(), hex("BUSY_FRAME"));
+}
+
+#[test]
+fn decision_replies_bytes() {
+    let ranking = Response::Ranking(Ranking {
+        frames: 12,
+        best_name: heapless::String::try_from("circle").unwrap(),
+        scores: heapless::Vec::from_slice(&[Score {
+            model_id: 1,
+            kind: ModelKind::Prototype,
+            concept_id: 3,
+            log_likelihood: -20.5,
+        }])
+        .unwrap(),
+        recognized: Some(3),
+        margin: 1.5,
+    });
+    let mut out = [0u8; MAX_PACKET];
+    let n = frame::encode_packet(Header::response(6), &ranking, &mut out).unwrap();
+    assert_eq!(out[..n], hex("RANKING_PACKET")[..]);
+    let guess = Response::Guess(BestGuess {
+        frames: 8,
+        score: Score {
+            model_id: 2,
+            kind: ModelKind::Exemplar,
+            concept_id: 4,
+            log_likelihood: -9.0,
+        },
+        name: heapless::String::new(),
+        recognized: None,
+        margin: 0.25,
+    });
+    let n = frame::encode_packet(Header::response(6), &guess, &mut out).unwrap();
+    assert_eq!(out[..n], hex("GUESS_REJECTED_PACKET")[..]);
+}
+
+#[test]
+fn rollback_bytes() {
+    let rollback = Request::TableActivateRollback(TableKind::Motor);
+    assert_eq!(
+        encode_request(11, &rollback).unwrap(),
+        hex("ROLLBACK_FRAME")
+    );
+    let refused = Response::Error(WireError::RolledBack {
+        active: 7,
+        offered: 5,
+    });
+    let mut out = [0u8; MAX_PACKET];
+    let n = frame::encode_packet(Header::response(11), &refused, &mut out).unwrap();
+    assert_eq!(out[..n], hex("ROLLED_BACK_PACKET")[..]);
+}
+
+#[test]
+fn table_bytes() {
+    use marionette_protocol::recall::{Calibration, RecallConfig, RecallRule, ScoreNorm};
+    use marionette_protocol::table::*;
+    let auth = test_auth();
+    let options = |sequence| TableOptions {
+        sequence,
+        recall: RecallConfig {
+            rule: RecallRule::AllModels,
+            reject: true,
+        },
+        key: Some(&auth),
+    };
+    let kf = [
+        [1500; 8],
+        [1600; 8],
+        [1400, 1500, 1600, 1700, 1800, 1900, 2000, 1000],
+    ];
+    let motor = motor_table_with(
+        &TableOptions {
+            recall: RecallConfig::default(),
+            ..options(5)
+        },
+        &[ProgramSpec {
+            concept_id: 2,
+            timing: Timing::PerKeyframe(&[100, 250, 0]),
+            keyframes: &kf,
+        }],
+    )
+    .unwrap();
+    assert_eq!(motor, hex("MOTOR_TABLE"));
+    assert!(MotorTable::parse(&motor).is_ok() && verify_tag(&motor, &auth));
+    let model = model_table_with(
+        &options(3),
+        &[ModelSpec {
+            id: 1,
+            kind: ModelKind::Exemplar,
+            concept_id: 4,
+            name: "dot",
+            log_init: &[0.0],
+            log_trans: &[0.0],
+            means: &[0.5],
+            chol: &[2.0],
+            log_norm: &[f32::from_bits(0xbe67_35d7)],
+            calibration: Calibration {
+                norm: ScoreNorm::PerFrame,
+                offset: -1.5,
+                scale: 2.0,
+                reject_below: -4.0,
+            },
+        }],
+    )
+    .unwrap();
+    assert_eq!(model, hex("MODEL_TABLE"));
+    let t = ModelTable::parse(&model).unwrap();
+    assert_eq!(
+        (t.sequence(), t.recall(), t.model(0).unwrap().band),
+        (3, options(3).recall, 0)
+    );
 }

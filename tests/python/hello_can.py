@@ -35,7 +35,7 @@ def main():
     args = ap.parse_args()
     g = golden.load(args.golden)
 
-    content = bytes([0x4D, 2, 1, 0, 0x00, 0x02])
+    content = bytes([0x4D, 3, 1, 0, 0x00, 0x03])
     hello = content + struct.pack("<I", zlib.crc32(content))
     check("hello packet", hello, g["HELLO_PACKET"])
 

@@ -19,7 +19,7 @@ from cobs import cobs
 
 import golden
 
-MAGIC, VERSION, REQUEST, RESPONSE = 0x4D, 2, 1, 2
+MAGIC, VERSION, REQUEST, RESPONSE = 0x4D, 3, 1, 2
 
 
 def packet(direction, tag, body):
@@ -57,14 +57,14 @@ def main():
     args = ap.parse_args()
     g = golden.load(args.golden)
 
-    # Request::Hello is variant 0; Hello { protocol_version: 2 } is one varint byte.
-    hello = packet(REQUEST, 0, bytes([0x00, 0x02]))
+    # Request::Hello is variant 0; Hello { protocol_version: 3 } is one varint byte.
+    hello = packet(REQUEST, 0, bytes([0x00, VERSION]))
     check("hello packet", hello, g["HELLO_PACKET"])
     frame = cobs.encode(hello) + b"\x00"
     check("hello frame", frame, g["HELLO_FRAME"])
 
-    # A host that speaks version 3 inside a version-2 packet (tag 7) must get a clear version error.
-    stale = cobs.encode(packet(REQUEST, 7, bytes([0x00, 0x03]))) + b"\x00"
+    # A host that speaks version 4 inside a version-3 packet (tag 7) must get a clear version error.
+    stale = cobs.encode(packet(REQUEST, 7, bytes([0x00, 0x04]))) + b"\x00"
 
     with serial.Serial(args.port, 115200, timeout=0.1) as port:
         port.reset_input_buffer()

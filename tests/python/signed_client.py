@@ -20,10 +20,10 @@ import sys
 import time
 import zlib
 
-MAGIC, VERSION = 0x4D, 2
+MAGIC, VERSION = 0x4D, 3
 REQUEST, RESPONSE, SIGNED, SEALED = 1, 2, 3, 4
 # Postcard bodies (README section 3): variant indices, then fields.
-HELLO = bytes([0, VERSION])  # Request::Hello { protocol_version: 2 }
+HELLO = bytes([0, VERSION])  # Request::Hello { protocol_version: 3 }
 STOP = bytes([10])
 STATUS_MOTOR = bytes([1, 1])  # TableStatus(Motor)
 

@@ -43,7 +43,7 @@ fn motor() -> Vec<u8> {
     let kf: Vec<[u16; 8]> = (0..6).map(|k| [1300 + 60 * k as u16; 8]).collect();
     motor_table(&[ProgramSpec {
         concept_id: 1,
-        frame_rate_hz: 1,
+        timing: marionette_protocol::table::Timing::from_rate_hz(1),
         keyframes: &kf,
     }])
     .unwrap()

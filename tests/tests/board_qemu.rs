@@ -213,12 +213,12 @@ fn motor_checks(serial: &str, key: &Path, qmp_path: &Path) {
     let table = motor_table(&[
         ProgramSpec {
             concept_id: 1,
-            frame_rate_hz: 1,
+            timing: marionette_protocol::table::Timing::from_rate_hz(1),
             keyframes: &[p1, p1, p1],
         },
         ProgramSpec {
             concept_id: 2,
-            frame_rate_hz: 1,
+            timing: marionette_protocol::table::Timing::from_rate_hz(1),
             keyframes: &[p2, p2, p2],
         },
     ])

@@ -264,7 +264,7 @@ fn playback_shows_up_in_the_pwm_log_within_the_servo_limits() {
     let keyframes = [[1500u16; 8], [2400; 8], [600; 8]];
     let table = motor_table(&[ProgramSpec {
         concept_id: 2,
-        frame_rate_hz: 10,
+        timing: marionette_protocol::table::Timing::from_rate_hz(10),
         keyframes: &keyframes,
     }])
     .unwrap();

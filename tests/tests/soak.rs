@@ -15,7 +15,7 @@ use std::time::{Duration, Instant};
 use marionette_link::hil_sim::POWER_CUT;
 use marionette_link::signer::write_new_key;
 use marionette_link::{Client, ClientConfig, HilSim, LinkError, SerialTransport, Signer};
-use marionette_protocol::table::{example_model_table, motor_table, ProgramSpec};
+use marionette_protocol::table::{example_model_table, motor_table, seal, ProgramSpec};
 use marionette_protocol::*;
 use marionette_tests::{chain, start_hil_sim};
 use serialport::TTYPort;
@@ -60,7 +60,7 @@ fn motor_tables() -> Vec<Vec<u8>> {
                 .collect();
             motor_table(&[ProgramSpec {
                 concept_id: 1,
-                frame_rate_hz: 4,
+                timing: marionette_protocol::table::Timing::from_rate_hz(4),
                 keyframes: &kf,
             }])
             .unwrap()
@@ -106,8 +106,28 @@ fn connect(sim: &HilSim, key: &Path) -> Result<SerialClient, LinkError> {
     Client::connect_signed(port, config, signer)
 }
 
-fn active(c: &mut SerialClient, kind: TableKind) -> Result<Option<(u32, u32)>, LinkError> {
-    Ok(c.table_status(kind)?.active.map(|a| (a.len, a.crc)))
+/// The tables the host pushes, and the key it seals them with.
+struct Known<'a> {
+    tables: [&'a [Vec<u8>]; 2],
+    auth: auth::Authenticator,
+}
+
+/// The active table of `kind` as the identity of the pushed table it is (the host sealed it with a sequence
+/// of its choosing and the key's tag), or its own `(len, crc)` when it is none of them.
+fn active(
+    c: &mut SerialClient,
+    kind: TableKind,
+    known: &Known<'_>,
+) -> Result<Option<(u32, u32)>, LinkError> {
+    let Some(a) = c.table_status(kind)?.active else {
+        return Ok(None);
+    };
+    let i = usize::from(kind == TableKind::Motor);
+    let pushed = known.tables[i].iter().find(|t| {
+        let mut sealed = t.to_vec();
+        seal(&mut sealed, a.sequence, Some(&known.auth)).is_ok() && id(&sealed) == (a.len, a.crc)
+    });
+    Ok(Some(pushed.map_or((a.len, a.crc), |t| id(t))))
 }
 
 /// Checks the statuses against what the host expects; settles an unfinished push by what the device says.
@@ -115,12 +135,13 @@ fn check_tables(
     c: &mut SerialClient,
     expect: &mut [Expect; 2],
     t: &mut Tally,
+    known: &Known<'_>,
 ) -> Result<(), LinkError> {
     for (i, kind) in [TableKind::Models, TableKind::Motor]
         .into_iter()
         .enumerate()
     {
-        let a = active(c, kind)?;
+        let a = active(c, kind, known)?;
         if expect[i].allows(a) {
             expect[i] = Expect(vec![a]);
         } else {
@@ -150,6 +171,10 @@ fn soak_pushes_plays_and_recalls_through_faults_and_power_cuts() {
         .map(|&(m, s, shift)| example_model_table(m, s, shift))
         .collect();
     let motors = motor_tables();
+    let known = Known {
+        tables: [&models, &motors],
+        auth: auth::Authenticator::new(&device_key),
+    };
     let demo: Vec<Vec<f32>> = (0..12)
         .map(|k| vec![0.1 * k as f32, -0.05 * k as f32])
         .collect();
@@ -195,7 +220,7 @@ fn soak_pushes_plays_and_recalls_through_faults_and_power_cuts() {
             Err(e) => panic!("session {}: {}", t.sessions, chain(&e)),
         };
         // The last session's unfinished push (cut by the power) settles to one of its two tables.
-        if let Err(e) = check_tables(&mut c, &mut expect, &mut t) {
+        if let Err(e) = check_tables(&mut c, &mut expect, &mut t, &known) {
             panic!("status after boot: {}", chain(&e));
         }
         while start.elapsed() < budget {
@@ -210,7 +235,7 @@ fn soak_pushes_plays_and_recalls_through_faults_and_power_cuts() {
                     t.pushes[k] += 1;
                     // Until the push is acknowledged, the new table or what was there before.
                     expect[k].0.push(Some(id(table)));
-                    c.upload(kind, table).map(|()| {
+                    c.upload(kind, table).map(|_| {
                         expect[k] = Expect(vec![Some(id(table))]);
                     })
                 }
@@ -262,7 +287,7 @@ fn soak_pushes_plays_and_recalls_through_faults_and_power_cuts() {
                     }
                 }
             };
-            let result = result.and_then(|()| check_tables(&mut c, &mut expect, &mut t));
+            let result = result.and_then(|()| check_tables(&mut c, &mut expect, &mut t, &known));
             match result {
                 Ok(()) => {}
                 Err(_) if sim.wait_for_line(POWER_CUT, Duration::from_millis(200)) => {

@@ -213,6 +213,7 @@ impl OwnedModel {
             means: &self.means,
             chol: &self.chol,
             log_norm: &self.log_norm,
+            calibration: marionette_protocol::recall::Calibration::DEFAULT,
         }
     }
 }

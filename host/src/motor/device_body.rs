@@ -131,7 +131,7 @@ impl<'a, T: Transport> DeviceBody<'a, T> {
     ) -> Result<Vec<Frame>, MotorError> {
         let table = motor_table(&[ProgramSpec {
             concept_id: SCRATCH_ID,
-            frame_rate_hz: rate_hz,
+            timing: marionette_protocol::table::Timing::from_rate_hz(rate_hz),
             keyframes,
         }])
         .map_err(MotorError::Table)?;

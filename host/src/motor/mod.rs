@@ -167,7 +167,7 @@ pub fn motor_table_for(motor: &MotorMemory) -> Result<Vec<u8>, MotorError> {
         .iter()
         .map(|p| marionette_protocol::table::ProgramSpec {
             concept_id: p.concept as u16,
-            frame_rate_hz: p.rate_hz,
+            timing: marionette_protocol::table::Timing::from_rate_hz(p.rate_hz),
             keyframes: &p.keyframes,
         })
         .collect();

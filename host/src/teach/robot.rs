@@ -134,17 +134,17 @@ impl<T: Transport> DeviceRobot<T> {
         if self.uploaded == Some(crc) {
             return Ok(false);
         }
-        self.client.upload(TableKind::Models, &built.bytes)?;
+        let sent = self.client.upload(TableKind::Models, &built.bytes)?;
         let got = self
             .client
             .table_status(TableKind::Models)?
             .active
             .map_or(0, |a| a.crc);
-        if got != crc {
+        if got != sent.crc {
             return Err(RobotError::Verify {
                 link: self.client.describe(),
                 kind: TableKind::Models,
-                want: crc,
+                want: sent.crc,
                 got,
             });
         }
@@ -158,20 +158,19 @@ impl<T: Transport> DeviceRobot<T> {
             return Ok(());
         }
         let table = crate::motor::motor_table_for(&memory.motor)?;
-        let crc = marionette_protocol::crc32(&table);
         // Asked every time: babbling and performing upload their own scratch tables.
-        let active = |c: &mut Client<T>| {
-            c.table_status(TableKind::Motor)
-                .map(|s| s.active.map_or(0, |a| a.crc))
-        };
-        if active(&mut self.client)? != crc {
-            self.client.upload(TableKind::Motor, &table)?;
-            let got = active(&mut self.client)?;
-            if got != crc {
+        if !self.client.holds(TableKind::Motor, &table)? {
+            let sent = self.client.upload(TableKind::Motor, &table)?;
+            let got = self
+                .client
+                .table_status(TableKind::Motor)?
+                .active
+                .map_or(0, |a| a.crc);
+            if got != sent.crc {
                 return Err(RobotError::Verify {
                     link: self.client.describe(),
                     kind: TableKind::Motor,
-                    want: crc,
+                    want: sent.crc,
                     got,
                 });
             }

@@ -45,6 +45,7 @@ pub fn example_model_table(models: usize, states: usize, shift: f32) -> Vec<u8> 
             means: &means[i],
             chol: &chol,
             log_norm: &log_norm,
+            calibration: crate::recall::Calibration::DEFAULT,
         })
         .collect();
     model_table(&specs).expect("the example is a valid table")

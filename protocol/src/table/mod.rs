@@ -1,8 +1,9 @@
 //! Table formats: the model table and the motor table, little-endian, read in place.
 //!
-//! Both tables start with `magic (4) ++ version (u16) ++ count (u16) ++ count × offset (u32)`; each offset
-//! points (from the table's first byte) at one fixed-layout record. The device reads records straight from
-//! flash, so the layout has no padding rules beyond "every field is little-endian". Layouts are in
+//! Both tables start with the same 24-byte header (`magic, version, count, sequence, recall rule, flags`,
+//! reserved bytes), then `count × offset (u32)`; each offset points (from the table's first byte) at one
+//! fixed-layout record. Both end in the trailer `MTAG ++ tag` ([`seal`]). The device reads records straight
+//! from flash, so the layout has no padding rules beyond "every field is little-endian". Layouts are in
 //! `README.md`.
 
 mod build;
@@ -12,17 +13,30 @@ mod model;
 mod motor;
 
 pub use build::{
-    model_record_len, motor_record_len, write_model_table, write_motor_table, ModelSpec,
-    ProgramSpec, LOG_ZERO,
+    model_record_len, motor_record_len, seal, write_model_table, write_motor_table, ModelSpec,
+    ProgramSpec, TableOptions, Timing, LOG_ZERO,
 };
 #[cfg(feature = "std")]
-pub use build::{model_table, motor_table, precision_factor, table_chunks};
+pub use build::{
+    model_table, model_table_with, motor_table, motor_table_with, precision_factor, table_chunks,
+};
 #[cfg(feature = "std")]
 pub use example::example_model_table;
-pub use model::{ModelTable, ModelView, MODEL_MAGIC, MODEL_RECORD_HEADER, MODEL_TABLE_VERSION};
-pub use motor::{MotorProgram, MotorTable, MOTOR_MAGIC, MOTOR_RECORD_HEADER, MOTOR_TABLE_VERSION};
+pub use model::{transition_band, ModelTable, ModelView, DENSE_BAND, FLAG_REJECT};
+pub use model::{MODEL_MAGIC, MODEL_RECORD_HEADER, MODEL_TABLE_VERSION};
+pub use motor::MOTOR_TABLE_VERSION;
+pub use motor::{MotorProgram, MotorTable, MAX_SEGMENT_MS, MOTOR_MAGIC, MOTOR_RECORD_HEADER};
 
 use serde::{Deserialize, Serialize};
+
+use crate::auth::{Authenticator, TABLE_TAG_LEN};
+
+/// Bytes of the common header before the record offsets.
+pub const TABLE_HEADER: usize = 24;
+/// First bytes of the trailer.
+pub const TRAILER_MAGIC: [u8; 4] = *b"MTAG";
+/// Bytes of the trailer: its magic and the table's tag.
+pub const TRAILER_LEN: usize = 4 + TABLE_TAG_LEN;
 
 /// Largest number of models in a model table.
 pub const MAX_MODELS: usize = 64;
@@ -84,6 +98,23 @@ pub enum TableError {
     },
     /// Models of different dimensions in one table.
     MixedDims,
+    /// The table header's byte at `offset` is out of range: sequence 0, an unknown recall rule or flag, a
+    /// reserved byte that is not zero.
+    BadHeader {
+        /// Offset of the byte (the first of its field) in the table.
+        offset: u8,
+    },
+    /// The table does not end in the trailer `MTAG ++ tag`.
+    NoTrailer,
+    /// Record `index`'s band is not the one its transitions have.
+    BadBand {
+        /// Record index.
+        index: u16,
+        /// Band in the record.
+        band: u8,
+        /// Band of its transitions.
+        expected: u8,
+    },
 }
 
 impl core::fmt::Display for TableError {
@@ -106,6 +137,18 @@ impl core::fmt::Display for TableError {
             }
             Self::Duplicate { index } => write!(f, "record {index}: duplicate id"),
             Self::MixedDims => write!(f, "models of different dimensions"),
+            Self::BadHeader { offset } => {
+                write!(f, "table header byte {offset} is out of range")
+            }
+            Self::NoTrailer => write!(f, "the table does not end in its MTAG trailer"),
+            Self::BadBand {
+                index,
+                band,
+                expected,
+            } => write!(
+                f,
+                "record {index}: band {band}, but its transitions have band {expected}"
+            ),
         }
     }
 }
@@ -178,8 +221,25 @@ fn u32_at(b: &[u8], at: usize) -> Option<u32> {
     ]))
 }
 
-/// Reads the common table header; returns the record count.
-fn open_header(bytes: &[u8], magic: &[u8; 4], version: u16, max: usize) -> Result<u16, TableError> {
+/// The common header of a table, as [`open_header`] read it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) struct Head {
+    pub count: u16,
+    pub sequence: u32,
+    pub rule: u8,
+    pub flags: u8,
+}
+
+/// Reads and checks the common table header and the trailer's presence; `rules` and `flags` are the
+/// largest rule byte and the flag bits this kind of table allows.
+fn open_header(
+    bytes: &[u8],
+    magic: &[u8; 4],
+    version: u16,
+    max: usize,
+    rules: u8,
+    flags: u8,
+) -> Result<Head, TableError> {
     let truncated = |needed: usize| TableError::Truncated {
         needed: needed as u32,
         len: bytes.len() as u32,
@@ -194,6 +254,9 @@ fn open_header(bytes: &[u8], magic: &[u8; 4], version: u16, max: usize) -> Resul
     if v != version {
         return Err(TableError::UnknownVersion(v));
     }
+    if bytes.len() < TABLE_HEADER {
+        return Err(truncated(TABLE_HEADER));
+    }
     let count = u16_at(bytes, 6).unwrap_or(0);
     if count as usize > max {
         return Err(TableError::TooMany {
@@ -201,11 +264,62 @@ fn open_header(bytes: &[u8], magic: &[u8; 4], version: u16, max: usize) -> Resul
             max: max as u16,
         });
     }
-    let index_end = 8 + 4 * count as usize;
-    if bytes.len() < index_end {
-        return Err(truncated(index_end));
+    let head = Head {
+        count,
+        sequence: u32_at(bytes, 8).unwrap_or(0),
+        rule: bytes[12],
+        flags: bytes[13],
+    };
+    let bad = |offset| Err(TableError::BadHeader { offset });
+    if head.sequence == 0 {
+        return bad(8);
     }
-    Ok(count)
+    if head.rule > rules {
+        return bad(12);
+    }
+    if head.flags & !flags != 0 {
+        return bad(13);
+    }
+    if let Some(at) = bytes[14..TABLE_HEADER].iter().position(|&b| b != 0) {
+        return bad(14 + at as u8);
+    }
+    let index_end = TABLE_HEADER + 4 * count as usize;
+    if bytes.len() < index_end + TRAILER_LEN {
+        return Err(truncated(index_end + TRAILER_LEN));
+    }
+    let trailer = bytes.len() - TRAILER_LEN;
+    if bytes[trailer..trailer + 4] != TRAILER_MAGIC {
+        return Err(TableError::NoTrailer);
+    }
+    Ok(head)
+}
+
+/// The table's bytes without the trailer, where the records live (a table [`open_header`] accepted).
+fn records_of(bytes: &[u8]) -> &[u8] {
+    &bytes[..bytes.len().saturating_sub(TRAILER_LEN)]
+}
+
+/// The sequence number of a table (bytes 8..12), as the host chose it; `None` when too short.
+pub fn sequence_of(bytes: &[u8]) -> Option<u32> {
+    u32_at(bytes, 8)
+}
+
+/// The tag in a table's trailer; `None` when the table is shorter than a header and trailer.
+pub fn tag_of(bytes: &[u8]) -> Option<&[u8; TABLE_TAG_LEN]> {
+    let at = bytes.len().checked_sub(TABLE_TAG_LEN)?;
+    if bytes.len() < TABLE_HEADER + TRAILER_LEN {
+        return None;
+    }
+    bytes[at..].try_into().ok()
+}
+
+/// True when the table's trailer holds the tag of the key behind `auth`: HMAC-SHA256 over the table's
+/// domain and every byte before the tag (constant time).
+pub fn verify_tag(bytes: &[u8], auth: &Authenticator) -> bool {
+    match tag_of(bytes) {
+        Some(tag) => auth.verify_table(&bytes[..bytes.len() - TABLE_TAG_LEN], tag),
+        None => false,
+    }
 }
 
 /// The record `i` of a table whose index has been checked by [`open_header`], `len` bytes long.
@@ -215,7 +329,7 @@ fn record(
     header_len: usize,
     len_of: impl Fn(&[u8]) -> usize,
 ) -> Option<&[u8]> {
-    let off = u32_at(bytes, 8 + 4 * i)? as usize;
+    let off = u32_at(bytes, TABLE_HEADER + 4 * i)? as usize;
     let head = bytes.get(off..off.checked_add(header_len)?)?;
     let len = len_of(head);
     bytes.get(off..off.checked_add(len)?)

@@ -1,15 +1,21 @@
 //! The model table: every HMM the scorer runs, read in place.
 
-use super::{open_header, record, F32s, TableError, MAX_MODELS, MAX_STATES};
+use super::{open_header, record, records_of, F32s, TableError, MAX_MODELS, MAX_STATES};
+use super::{u32_at, TABLE_HEADER};
 use crate::message::ModelKind;
+use crate::recall::{Calibration, RecallConfig, RecallRule, ScoreNorm};
 use crate::{MAX_DIM, MAX_NAME};
 
 /// First bytes of a model table.
 pub const MODEL_MAGIC: [u8; 4] = *b"MMDL";
 /// Model table format version.
-pub const MODEL_TABLE_VERSION: u16 = 1;
+pub const MODEL_TABLE_VERSION: u16 = 2;
 /// Bytes of a model record before its arrays.
-pub const MODEL_RECORD_HEADER: usize = 24;
+pub const MODEL_RECORD_HEADER: usize = 48;
+/// The band of a model whose transitions go backwards (or jump 255 states or more): dense.
+pub const DENSE_BAND: u8 = 255;
+/// Flag bit of the model table header (byte 13): the rejection thresholds apply.
+pub const FLAG_REJECT: u8 = 1;
 
 /// `-0.5 * ln(2 pi)`, the per-dimension part of a Gaussian's log normaliser.
 const HALF_LN_2PI: f32 = 0.918_938_5;
@@ -19,6 +25,8 @@ const HALF_LN_2PI: f32 = 0.918_938_5;
 pub struct ModelTable<'a> {
     bytes: &'a [u8],
     count: u16,
+    sequence: u32,
+    recall: RecallConfig,
 }
 
 /// One HMM of a model table. Emissions are Gaussians given by their mean and the lower-triangular `U` with
@@ -37,6 +45,12 @@ pub struct ModelView<'a> {
     pub n_states: usize,
     /// Feature dimension `d`.
     pub dim: usize,
+    /// The largest forward jump `j - i` of a non-zero `a_ij` when no transition goes backwards (0 for a
+    /// chain that only stays, 1 for left-to-right...); [`DENSE_BAND`] otherwise. Checked against the
+    /// transitions by [`ModelTable::validate`].
+    pub band: u8,
+    /// How the model's log-likelihood becomes a calibrated score, and its rejection threshold.
+    pub calibration: Calibration,
     /// `ln pi_j`, `n` values.
     pub log_init: F32s<'a>,
     /// `ln a_ij`, row-major `n × n` (row = from).
@@ -61,6 +75,26 @@ pub(crate) const fn record_len(n: usize, d: usize) -> usize {
     MODEL_RECORD_HEADER + 4 * (n + 2 * n * n + n * d + n * packed(d) + n)
 }
 
+/// The band of `n × n` row-major transitions: the largest `j - i` of a non-zero `a_ij`, or [`DENSE_BAND`]
+/// when one goes backwards (`j < i`).
+pub fn transition_band(n: usize, trans: impl IntoIterator<Item = f32>) -> u8 {
+    let mut band = 0usize;
+    for (k, a) in trans.into_iter().enumerate() {
+        let (i, j) = (k / n.max(1), k % n.max(1));
+        if a != 0.0 {
+            if j < i {
+                return DENSE_BAND;
+            }
+            band = band.max(j - i);
+        }
+    }
+    band.min(DENSE_BAND as usize) as u8
+}
+
+fn f32_at(b: &[u8], at: usize) -> f32 {
+    u32_at(b, at).map_or(f32::NAN, f32::from_bits)
+}
+
 fn len_of(head: &[u8]) -> usize {
     record_len(head[3] as usize, head[6] as usize)
 }
@@ -76,8 +110,33 @@ impl<'a> ModelTable<'a> {
     /// Opens a table after checking its header and index only (cheap; the scorer calls it per frame).
     /// Use [`ModelTable::validate`] once before trusting the numbers.
     pub fn open(bytes: &'a [u8]) -> Result<Self, TableError> {
-        let count = open_header(bytes, &MODEL_MAGIC, MODEL_TABLE_VERSION, MAX_MODELS)?;
-        Ok(Self { bytes, count })
+        let head = open_header(
+            bytes,
+            &MODEL_MAGIC,
+            MODEL_TABLE_VERSION,
+            MAX_MODELS,
+            RecallRule::AllModels.byte(),
+            FLAG_REJECT,
+        )?;
+        Ok(Self {
+            bytes,
+            count: head.count,
+            sequence: head.sequence,
+            recall: RecallConfig {
+                rule: RecallRule::from_byte(head.rule).unwrap_or_default(),
+                reject: head.flags & FLAG_REJECT != 0,
+            },
+        })
+    }
+
+    /// The table's sequence number, chosen by the host (larger is newer).
+    pub fn sequence(&self) -> u32 {
+        self.sequence
+    }
+
+    /// The recall rule and whether rejection applies.
+    pub fn recall(&self) -> RecallConfig {
+        self.recall
     }
 
     /// Opens and fully validates a table.
@@ -97,7 +156,7 @@ impl<'a> ModelTable<'a> {
         self.count == 0
     }
 
-    /// The table's bytes.
+    /// The table's bytes, trailer included.
     pub fn bytes(&self) -> &'a [u8] {
         self.bytes
     }
@@ -114,7 +173,7 @@ impl<'a> ModelTable<'a> {
         if i >= self.len() {
             return None;
         }
-        let off = super::u32_at(self.bytes, 8 + 4 * i)? as usize + MODEL_RECORD_HEADER;
+        let off = u32_at(self.bytes, TABLE_HEADER + 4 * i)? as usize + MODEL_RECORD_HEADER;
         off.is_multiple_of(4).then_some(off / 4)
     }
 
@@ -128,7 +187,7 @@ impl<'a> ModelTable<'a> {
         if i >= self.len() {
             return None;
         }
-        let r = record(self.bytes, i, MODEL_RECORD_HEADER, len_of)?;
+        let r = record(records_of(self.bytes), i, MODEL_RECORD_HEADER, len_of)?;
         let (n, d) = (r[3] as usize, r[6] as usize);
         if !(1..=MAX_STATES).contains(&n) || !(1..=MAX_DIM).contains(&d) {
             return None;
@@ -143,6 +202,12 @@ impl<'a> ModelTable<'a> {
             return None;
         }
         let name_bytes = &r[8..8 + name_len];
+        let calibration = Calibration {
+            norm: ScoreNorm::from_byte(r[25])?,
+            offset: f32_at(r, 28),
+            scale: f32_at(r, 32),
+            reject_below: f32_at(r, 36),
+        };
         // `record` returned exactly `record_len(n, d)` bytes: the splits below cannot fail.
         let body = r.get(MODEL_RECORD_HEADER..)?;
         let (log_init, body) = body.split_at_checked(4 * n)?;
@@ -157,6 +222,8 @@ impl<'a> ModelTable<'a> {
             name_bytes,
             n_states: n,
             dim: d,
+            band: r[24],
+            calibration,
             log_init: F32s(log_init),
             log_trans: F32s(log_trans),
             trans: F32s(trans),
@@ -171,8 +238,9 @@ impl<'a> ModelTable<'a> {
         (0..self.len()).filter_map(|i| self.model(i))
     }
 
-    /// Checks every record: ranges, finite numbers, probabilities that sum to 1, linear transitions equal to
-    /// the exp of the log ones, positive Cholesky diagonals, normalisers that match, unique ids, one dimension.
+    /// Checks every record: ranges, reserved bytes zero, finite numbers and calibrations, probabilities that
+    /// sum to 1, linear transitions equal to the exp of the log ones, the band of those transitions, positive
+    /// Cholesky diagonals, normalisers that match, unique ids, one dimension.
     pub fn validate(&self) -> Result<(), TableError> {
         let mut dim = None;
         for i in 0..self.len() {
@@ -184,25 +252,43 @@ impl<'a> ModelTable<'a> {
             if (0..i).any(|k| self.model(k).map(|o| o.id) == Some(m.id)) {
                 return Err(TableError::Duplicate { index });
             }
-            if core::str::from_utf8(m.name_bytes).is_err() {
+            if core::str::from_utf8(m.name_bytes).is_err() || !self.reserved_zero(i) {
                 return Err(TableError::BadField { index });
+            }
+            if !m.calibration.is_valid() {
+                return Err(TableError::BadNumber { index });
             }
             validate_model(&m, index)?;
         }
         Ok(())
     }
 
+    /// True when record `i`'s reserved bytes (26..28, 40..48) and its name's padding are zero.
+    fn reserved_zero(&self, i: usize) -> bool {
+        let off = u32_at(self.bytes, TABLE_HEADER + 4 * i).unwrap_or(u32::MAX) as usize;
+        let Some(r) = self.bytes.get(off..off.saturating_add(MODEL_RECORD_HEADER)) else {
+            return false;
+        };
+        let name_len = (r[7] as usize).min(MAX_NAME);
+        r[8 + name_len..24]
+            .iter()
+            .chain(&r[26..28])
+            .chain(&r[40..48])
+            .all(|&b| b == 0)
+    }
+
     fn why_refused(&self, i: usize) -> TableError {
         let index = i as u16;
-        let off = super::u32_at(self.bytes, 8 + 4 * i).unwrap_or(u32::MAX) as usize;
-        match self.bytes.get(off..off.saturating_add(MODEL_RECORD_HEADER)) {
-            Some(head) if self.bytes.len() >= off + len_of(head) => TableError::BadField { index },
+        let records = records_of(self.bytes);
+        let off = u32_at(self.bytes, TABLE_HEADER + 4 * i).unwrap_or(u32::MAX) as usize;
+        match records.get(off..off.saturating_add(MODEL_RECORD_HEADER)) {
+            Some(head) if records.len() >= off + len_of(head) => TableError::BadField { index },
             Some(head) => TableError::Truncated {
-                needed: (off + len_of(head)) as u32,
+                needed: (off + len_of(head) + super::TRAILER_LEN) as u32,
                 len: self.bytes.len() as u32,
             },
             None => TableError::Truncated {
-                needed: off.saturating_add(MODEL_RECORD_HEADER) as u32,
+                needed: (off.saturating_add(MODEL_RECORD_HEADER) + super::TRAILER_LEN) as u32,
                 len: self.bytes.len() as u32,
             },
         }
@@ -251,6 +337,14 @@ fn validate_model(m: &ModelView<'_>, index: u16) -> Result<(), TableError> {
         {
             return Err(TableError::BadProbabilities { index });
         }
+    }
+    let expected = transition_band(n, m.trans.iter());
+    if m.band != expected {
+        return Err(TableError::BadBand {
+            index,
+            band: m.band,
+            expected,
+        });
     }
     for j in 0..n {
         let u = m.chol.slice(j * packed(d), packed(d));

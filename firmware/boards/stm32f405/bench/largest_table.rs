@@ -103,6 +103,7 @@ pub fn largest_table(seed: u64, left_to_right: bool) -> Vec<u8> {
             means: &m.means,
             chol: &m.chol,
             log_norm: &m.log_norm,
+            calibration: marionette_protocol::recall::Calibration::DEFAULT,
         })
         .collect();
     model_table(&specs).expect("64 models of 16 states in 4-D make a valid table")

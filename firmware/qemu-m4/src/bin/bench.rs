@@ -30,7 +30,7 @@ fn measure(
             worst = worst.max(t);
             n_frames += 1;
         }
-        best_sum += scorer.best(table).map_or(0.0, |(s, _)| s.log_likelihood);
+        best_sum += scorer.best(table).map_or(0.0, |(s, _, _)| s.log_likelihood);
     }
     (
         counter.instructions(ticks) / n_frames.max(1),

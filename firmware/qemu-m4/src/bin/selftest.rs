@@ -11,7 +11,7 @@ use marionette_firmware::fake_flash::FakeNor;
 use marionette_firmware::SerialPort;
 use marionette_firmware::{Device, PlayerConfig, StorageLayout};
 use marionette_protocol::frame::{decode_packet, encode_packet};
-use marionette_protocol::table::{write_motor_table, ProgramSpec};
+use marionette_protocol::table::{write_motor_table, ProgramSpec, TableOptions};
 use marionette_protocol::*;
 use marionette_qemu_m4::{
     expected, fail, frames, pass, MemPwm, StackMeter, StepClock, MODELS, MODELS_LR, SELFTEST,
@@ -191,9 +191,10 @@ fn run(mem: &'static mut [u8]) {
     let mut motor = [0u8; 256];
     let kf = [[1100u16; 8], [1900; 8]];
     let n = write_motor_table(
+        &TableOptions::default(),
         &[ProgramSpec {
             concept_id: 5,
-            frame_rate_hz: 2,
+            timing: marionette_protocol::table::Timing::from_rate_hz(2),
             keyframes: &kf,
         }],
         &mut motor,
