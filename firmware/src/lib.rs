@@ -27,6 +27,7 @@ pub mod gate;
 pub mod hal;
 mod kernels;
 pub mod keystore;
+mod layout;
 pub mod math;
 pub mod player;
 pub mod scorer;

@@ -3,7 +3,7 @@
 //! domain; [`crate::forward`], [`crate::banded`]) is decided once per model at [`Scorer::begin`].
 
 use marionette_protocol::recall::{decide, Candidate, Decision};
-use marionette_protocol::table::{ModelTable, ModelView, MAX_MODELS};
+use marionette_protocol::table::{ModelTable, ModelView, DENSE_BAND, MAX_MODELS};
 use marionette_protocol::{Ranking, Score, MAX_NAME};
 
 use crate::arrays::{Arrays, Scratch, SCRATCH};
@@ -39,8 +39,14 @@ impl Path {
         Self::of(a.n, |k| (a.log_trans[k], a.trans[k]))
     }
 
+    /// The table carries the band of its transitions (validated when the table was opened), so a banded
+    /// model needs no scan of its transitions here.
     fn of_view(m: &ModelView<'_>) -> Self {
-        Self::of(m.n_states, |k| (m.log_trans.get(k), m.trans.get(k)))
+        if m.band != DENSE_BAND && (m.band as usize) < m.n_states {
+            Path::Banded(m.band)
+        } else {
+            Self::of(m.n_states, |k| (m.log_trans.get(k), m.trans.get(k)))
+        }
     }
 }
 

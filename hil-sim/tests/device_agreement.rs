@@ -302,9 +302,11 @@ fn a_lost_reply_is_retried_with_the_same_tag_and_the_command_runs_once() {
     let table = model_table_for(&l.memory, c.capacities()).unwrap();
     // Lose the replies to the table's begin and to its first chunk: both are sent again with their tags; had
     // the device written the chunk twice, the next chunk's offset would be refused.
+    // (`upload_as` with the sequence given: `upload` would first ask the device for its active one.)
     c.transport_mut().drop_next = 2;
     let before = *c.transport_mut().sent.borrow();
-    c.upload(TableKind::Models, &table.bytes).unwrap();
+    c.upload_as(TableKind::Models, &table.bytes, 1, false)
+        .unwrap();
     let sent = *c.transport_mut().sent.borrow() - before;
     let chunks = table.bytes.len().div_ceil(marionette_protocol::MAX_CHUNK);
     assert_eq!(

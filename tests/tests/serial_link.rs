@@ -120,8 +120,11 @@ fn an_uploaded_table_is_verified_active_in_flash_and_survives_a_restart() {
     // A restart boots the same table; a second upload goes to the other slot and wins.
     let (sim, mut client) = start_with_flash(&flash, &[]);
     assert_eq!(active(&mut client), Some(first));
-    let second = example_model_table(2, 3, 5.0);
-    client.upload(TableKind::Models, &second).unwrap();
+    // The client seals it with the next sequence (and this keyless device's zero tag).
+    let mut second = example_model_table(2, 3, 5.0);
+    let uploaded = client.upload(TableKind::Models, &second).unwrap();
+    marionette_protocol::table::seal(&mut second, 2, None).unwrap();
+    assert_eq!((uploaded.sequence, uploaded.crc), (2, crc32(&second)));
     drop(client);
     assert_eq!(sim.terminate().unwrap().code(), Some(0));
 

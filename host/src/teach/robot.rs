@@ -48,8 +48,9 @@ pub struct EarlyGuess {
     pub model: ModelId,
     /// Its log-likelihood of the frames so far.
     pub log_likelihood: f64,
-    /// How far the leader is ahead of the best model of any other concept, per frame, when the robot
-    /// reports it.
+    /// How far the leader's calibrated score (log-likelihood per frame unless the table calibrates
+    /// otherwise) is ahead of the best model of any other concept; `None` when no other concept competes
+    /// or the robot does not report it.
     pub margin: Option<f64>,
 }
 
@@ -215,11 +216,12 @@ impl<T: Transport> Robot for DeviceRobot<T> {
         let guess = self.client.demo_frame(&f, due)?;
         Ok(guess.map(|g| EarlyGuess {
             frames: g.frames,
-            concept: Some(g.score.concept_id as ConceptId),
+            concept: g.recognized.map(|c| c as ConceptId),
             name: g.name.to_string(),
             model: g.score.model_id as ModelId,
             log_likelihood: g.score.log_likelihood as f64,
-            margin: None,
+            // +inf when no other concept competes: no margin to show.
+            margin: g.margin.is_finite().then_some(g.margin as f64),
         }))
     }
 
