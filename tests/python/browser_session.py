@@ -10,8 +10,10 @@ oracle teacher would, from each demonstration's `concept`: Yes when the robot's 
 otherwise, and types the `concept` as the name of a new concept (keys Y/N on even demonstrations, the
 buttons on odd ones). With --kill-at K it kills the server (SIGKILL) while demonstration K is being taught:
 when its first answer is No, once that answer is journaled (the next question has come), else with the
-first question still open; then it starts the server again with --resume, reloads the page, checks that the
-page is asked about demonstration K again, and goes on.
+first question still open, and then once more after the journaled No of the first later demonstration
+whose first answer is No (so that both an open question and a journaled judgment are resumed). After each
+kill it starts the server again with --resume, reloads the page, checks that the page is asked about the
+same demonstration again, and goes on.
 
 Every wait is bounded (--wait-s): when the page hears nothing, or the server stops, it fails at once saying
 what it waited for, the last messages the page got and the end of the server's log. The server is stopped
@@ -244,8 +246,10 @@ async def run(args):
             await tab.goto(url)
             page = Page(tab, await ctx.new_cdp_session(tab), args)
             page.server = server
+            # "open": kill at --kill-at whatever its first answer; "no": at the next first answer No.
+            plan = {"arm": "open"}
             for i, demo in enumerate(demos):
-                server = await teach_one(args, page, tab, server, i, demo, report)
+                server = await teach_one(args, page, tab, server, i, demo, report, plan)
             await page.wait_phase("the end of the session", "draw")
             await browser.close()
     finally:
@@ -255,9 +259,9 @@ async def run(args):
     print("all demonstrations taught")
 
 
-async def teach_one(args, page, tab, server, i, demo, report):
-    """Draws demonstration `i` and answers until it is learned (killing and resuming the server at
-    --kill-at); returns the server that runs after it."""
+async def teach_one(args, page, tab, server, i, demo, report, plan):
+    """Draws demonstration `i` and answers until it is learned (killing and resuming the server as `plan`
+    says from --kill-at on); returns the server that runs after it."""
     rate = 3 if (args.odd_rate and i % 2 == 1) else 1
     await page.wait_phase(f"the page ready for demonstration {i}", "draw")
     page.seen = await tab.evaluate("window.marionetteMessages.length")
@@ -266,7 +270,8 @@ async def teach_one(args, page, tab, server, i, demo, report):
              "pen_up_to_question_ms": None}
     # At --kill-at: "armed" until the first question, "after" once a No to it is journaled (the next
     # question came), then the kill; "resumed" after it.
-    kill = "armed" if i == args.kill_at else None
+    armed = 0 <= args.kill_at <= i and plan["arm"] is not None
+    kill = "armed" if armed else None
     while "learned" not in entry:
         for m in await page.messages(f"demonstration {i} ({demo['concept']}) after {entry['answers']}"):
             if m["type"] == "early":
@@ -290,8 +295,12 @@ async def teach_one(args, page, tab, server, i, demo, report):
                     await asyncio.sleep(0.4)  # the performance half drawn
                     await tab.screenshot(path=args.screenshot)
                 kill_now = kill == "after"
-                if kill == "armed" and not (m["type"] == "guess" and m["name"] != demo["concept"]):
-                    kill_now = True  # a Yes or a name would end the demonstration: kill before it
+                first_no = m["type"] == "guess" and m["name"] != demo["concept"]
+                if kill == "armed" and not first_no:
+                    if plan["arm"] == "open":
+                        kill_now = True  # a Yes or a name would end the demonstration: kill before it
+                    else:
+                        kill = None  # waiting for a demonstration whose first answer is No
                 if not kill_now:
                     entry["answers"].append(await answer(page, demo, i, m))
                     if kill == "armed":
@@ -300,6 +309,8 @@ async def teach_one(args, page, tab, server, i, demo, report):
                 server.send_signal(signal.SIGKILL)
                 server.wait()
                 entry["killed_after"] = list(entry["answers"])
+                # After a kill with the question open, one more after a journaled No; then no more.
+                plan["arm"] = "no" if plan["arm"] == "open" and not entry["answers"] else None
                 server, url = start_server(args, resume=True)
                 page.server = server
                 await tab.goto(url)

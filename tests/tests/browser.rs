@@ -136,10 +136,21 @@ fn a_person_at_the_page_teaches_what_teach_of_the_recording_teaches() {
         );
     }
     // The server was killed while demonstration KILL_AT was being taught, and the resumed one asked about
-    // it again.
+    // it again; and (unless that kill already came after a No) once more after a journaled No, which the
+    // resumed session replays.
     let killed = &entries[KILL_AT];
     assert_eq!(killed["resumed"], true, "{killed}");
     assert!(killed["resumed_question"].is_string(), "{killed}");
+    let kills: Vec<(usize, &serde_json::Value)> = entries
+        .iter()
+        .enumerate()
+        .filter(|(_, e)| e["resumed"] == true)
+        .map(|(i, e)| (i, &e["killed_after"]))
+        .collect();
+    assert!(
+        kills.iter().any(|(_, a)| *a == &serde_json::json!(["no"])),
+        "no kill after a journaled No: {kills:?}"
+    );
 
     // The recording holds the demonstrations as drawn: each point within a pixel of the demo's path at
     // its time, the stroke's end within 20 ms, the concept as the answers made it.
@@ -200,7 +211,7 @@ fn a_person_at_the_page_teaches_what_teach_of_the_recording_teaches() {
     eprintln!(
         "browser session: {DEMOS} demonstrations in {:.0} s; the device's early guess settled at a median {:.0} % of \
          the stroke ({} strokes); pen-up to the first question: median {:.0} ms; the server killed during \
-         demonstration {KILL_AT} after the answers {} and resumed, asked again: {}",
+         demonstration {KILL_AT} after the answers {} and resumed, asked again: {}; kills (demo, answers before): {kills:?}",
         started.elapsed().as_secs_f64(),
         100.0 * median(settled.clone()),
         settled.len(),
