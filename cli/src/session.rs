@@ -7,9 +7,11 @@ use clap::{Args, ValueEnum};
 
 use crate::bar::Bar;
 use marionette_host::data::{self, FeatureConfig};
+use marionette_host::learner::reject::RejectConfig;
 use marionette_host::learner::{LearnerConfig, Memory, OracleTeacher};
 use marionette_host::teach::{
-    open_memory, recall, teach, DeviceRobot, Start, TeachConfig, TerminalTeacher,
+    open_memory, recall_with, teach, DeviceRobot, HostRejection, Start, TeachConfig,
+    TerminalTeacher,
 };
 use marionette_link::{self as link, AnyTransport, Client, ClientConfig};
 use marionette_protocol::message::{
@@ -301,6 +303,13 @@ pub struct RecallArgs {
     /// Print one JSON object on stdout.
     #[arg(long)]
     json: bool,
+    /// Answer "unknown" (no concept) where the best concept scores below its threshold, calibrated from
+    /// the training demos of --memory (host/README.md, Rejection); `--json` then has `recognized_as: null`.
+    #[arg(long, requires = "memory")]
+    reject: bool,
+    /// The memory the device was taught (its tables), whose thresholds --reject uses.
+    #[arg(long, value_name = "FILE")]
+    memory: Option<PathBuf>,
 }
 
 /// Runs `recall`.
@@ -314,8 +323,13 @@ pub fn run_recall(a: &RecallArgs, features: &FeatureConfig) -> Result<()> {
             c.describe()
         );
     }
+    let memory = a.memory.as_deref().map(Memory::load).transpose()?;
+    let rejection = match (&memory, a.reject) {
+        (Some(m), true) => Some(HostRejection::calibrate(m, RejectConfig::default())),
+        _ => None,
+    };
     let progress = Bar::demos();
-    let report = recall(&mut c, &demos, features, &progress)?;
+    let report = recall_with(&mut c, &demos, features, rejection.as_ref(), &progress)?;
     drop(progress);
     if a.json {
         println!("{}", serde_json::to_string(&report)?);
@@ -327,6 +341,9 @@ pub fn run_recall(a: &RecallArgs, features: &FeatureConfig) -> Result<()> {
             a.data.display(),
             c.describe()
         );
+        if let Some(rule) = &report.rejection {
+            println!("{} of them unknown (rejected: {rule})", report.rejected);
+        }
     }
     Ok(())
 }

@@ -10,6 +10,7 @@ use serde::Serialize;
 use super::protocols::{UserDependent, UserDependentRun};
 use super::report::{Baseline, MeanStd};
 use crate::data::FeatureConfig;
+use crate::learner::reject::RejectConfig;
 use crate::learner::LearnerConfig;
 
 /// A rate measured in the first and second half of every run's training, pooled over runs.
@@ -185,7 +186,7 @@ pub fn curve_point(k: usize, runs: &[&UserDependentRun], unseen: &[String]) -> C
                 .iter()
                 .flat_map(|r| r.result.open_set.iter().copied())
                 .collect();
-            super::open_set::OpenSet::of(unseen.to_vec(), &samples)
+            super::open_set::OpenSet::of(unseen.to_vec(), &RejectConfig::default(), &samples)
         }),
     }
 }

@@ -419,7 +419,11 @@ pub fn evaluate(
                 .flat_map(|f| f.open_set.iter().copied())
                 .collect();
             let unseen = open_set::draw_unseen(demos, cfg.unseen_concepts, cfg.seed)?;
-            Some(open_set::OpenSet::of(unseen, &samples))
+            Some(open_set::OpenSet::of(
+                unseen,
+                &RejectConfig::default(),
+                &samples,
+            ))
         } else {
             None
         },

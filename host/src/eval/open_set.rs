@@ -10,6 +10,7 @@ use serde::Serialize;
 
 use super::EvalError;
 use crate::data::Demo;
+use crate::learner::reject::RejectConfig;
 
 /// The concepts left out of training: `k` of the data's concepts, drawn with `seed`, sorted.
 pub fn draw_unseen(demos: &[Demo], k: usize, seed: u64) -> Result<Vec<String>, EvalError> {
@@ -61,6 +62,8 @@ pub struct TradeOff {
 pub struct OpenSet {
     /// The concepts left out of training.
     pub unseen_concepts: Vec<String>,
+    /// How the thresholds were calibrated.
+    pub rule: String,
     /// Test demos of unseen concepts.
     pub unseen_demos: usize,
     /// Test demos of taught concepts.
@@ -126,11 +129,12 @@ pub fn trade_off(samples: &[Sample], points: usize) -> Vec<TradeOff> {
 
 impl OpenSet {
     /// The figures of a run's samples.
-    pub fn of(unseen_concepts: Vec<String>, samples: &[Sample]) -> OpenSet {
+    pub fn of(unseen_concepts: Vec<String>, rule: &RejectConfig, samples: &[Sample]) -> OpenSet {
         let at0 = at_shift(samples, 0.0);
         let taught: Vec<&Sample> = samples.iter().filter(|s| s.taught).collect();
         OpenSet {
             unseen_concepts,
+            rule: rule.describe(),
             unseen_demos: samples.len() - taught.len(),
             taught_demos: taught.len(),
             unseen_rejected: at0.unseen_rejected,
@@ -146,6 +150,7 @@ impl OpenSet {
     pub fn markdown(&self) -> String {
         let mut s = format!(
             "## Open set: {} concepts never taught ({})\n\n\
+             Thresholds: {}.\n\n\
              | | demos | rejected |\n| --- | --- | --- |\n\
              | unseen concepts | {} | {:.2} % |\n| taught concepts | {} | {:.2} % |\n\n\
              Taught demos recognised as their concept and not rejected: {:.2} % \
@@ -154,6 +159,7 @@ impl OpenSet {
              | shift | unseen rejected | taught rejected | taught accuracy |\n| --- | --- | --- | --- |\n",
             self.unseen_concepts.len(),
             self.unseen_concepts.join(", "),
+            self.rule,
             self.unseen_demos,
             100.0 * self.unseen_rejected,
             self.taught_demos,
@@ -255,7 +261,7 @@ mod tests {
             s(false, false, -1.0),
             s(false, false, 0.25),
         ];
-        let o = OpenSet::of(vec!["x".into()], &samples);
+        let o = OpenSet::of(vec!["x".into()], &RejectConfig::default(), &samples);
         assert_eq!((o.taught_demos, o.unseen_demos), (3, 2));
         assert_eq!(o.unseen_rejected, 0.5);
         assert!((o.taught_rejected - 1.0 / 3.0).abs() < 1e-12);

@@ -40,6 +40,20 @@ impl Default for RejectConfig {
     }
 }
 
+impl RejectConfig {
+    /// The rule in words, for reports.
+    pub fn describe(&self) -> String {
+        format!(
+            "per concept, on the per-frame log-likelihood (ll/T) of its best model: the {} % quantile of \
+             the concept's own training demos' scores (each scored without the exemplar made from it) \
+             minus {} nats per frame; a concept of one exemplar: that exemplar's own score minus {}",
+            100.0 * self.quantile,
+            self.margin,
+            self.single_margin
+        )
+    }
+}
+
 /// A score as rejection compares it: nats per frame.
 pub fn per_frame(log_likelihood: f64, frames: usize) -> f64 {
     log_likelihood / frames.max(1) as f64

@@ -1,21 +1,81 @@
 //! Recall through the device: it recognises every demo on its own (its tables name the concepts), scored
-//! against the demos' concepts as `eval` scores the host's recall.
+//! against the demos' concepts as `eval` scores the host's recall. With [`HostRejection`] the host reads
+//! the device's scores against the memory the device was taught and answers "none of the concepts" where
+//! the best concept scores below its threshold (`learner::reject`).
 
 use serde::Serialize;
 
 use crate::data::{Demo, FeatureConfig};
+use crate::learner::reject::{self, RejectConfig, Thresholds};
+use crate::learner::{Memory, ModelId};
 use crate::progress::Progress;
 use marionette_link::{self as link, Client, LinkError};
 
-/// The device could not score a demo.
+/// Why recall stopped.
 #[derive(Debug, thiserror::Error)]
-#[error("demo {id}")]
-pub struct RecallError {
+pub enum RecallError {
+    /// The device could not score a demo.
+    #[error("demo {id}")]
+    Link {
+        /// The demo.
+        id: String,
+        /// Why.
+        #[source]
+        source: LinkError,
+    },
+    /// The device scored a model the memory does not hold as the device has it: its tables come from
+    /// another memory.
+    #[error(
+        "demo {id}: the device's model {model} (concept {concept}) is not in the memory, or of another \
+         concept there: the device holds another memory's tables (`marionette push` this one)"
+    )]
+    NotThisMemory {
+        /// The demo.
+        id: String,
+        /// The device's model id.
+        model: u16,
+        /// Its concept id on the device.
+        concept: u16,
+    },
+}
+
+/// Rejection on the host: the memory the device was taught, and its concepts' thresholds.
+#[derive(Clone, Debug)]
+pub struct HostRejection<'a> {
+    /// The memory whose tables the device holds.
+    pub memory: &'a Memory,
+    /// Its concepts' thresholds.
+    pub thresholds: Thresholds,
+    /// How they were calibrated.
+    pub config: RejectConfig,
+}
+
+impl<'a> HostRejection<'a> {
+    /// Calibrates `memory`'s thresholds with `config`.
+    pub fn calibrate(memory: &'a Memory, config: RejectConfig) -> Self {
+        HostRejection {
+            memory,
+            thresholds: Thresholds::calibrate(memory, &config),
+            config,
+        }
+    }
+}
+
+/// What was recognised in one demo.
+#[derive(Serialize, Debug, Clone, PartialEq)]
+pub struct DemoRecall {
     /// The demo.
     pub id: String,
-    /// Why.
-    #[source]
-    pub source: LinkError,
+    /// The best concept (before rejection): the device's own `best_name`, or with rejection the memory's
+    /// best concept by the device's scores (empty when no model was scored).
+    pub best: String,
+    /// The concept recognised: `null` when rejected ("none of the concepts").
+    pub recognized_as: Option<String>,
+    /// With rejection: the best concept's per-frame score minus the runner-up concept's (`null` with one
+    /// concept or without rejection).
+    pub margin: Option<f64>,
+    /// With rejection: the best concept's per-frame score minus its threshold (negative: rejected).
+    pub slack: Option<f64>,
 }
 
 /// What `recall` reports.
@@ -23,12 +83,19 @@ pub struct RecallError {
 pub struct RecallReport {
     /// Demos recognised.
     pub demos: usize,
-    /// Fraction recognised as their concept.
+    /// Fraction recognised as their concept (a rejected demo is not).
     pub accuracy: f64,
-    /// As `eval`'s report: rows true concept, columns recognised, in percent of each row.
+    /// As `eval`'s report: rows true concept, columns recognised, in percent of each row (rejected demos
+    /// count in no column).
     pub confusion: crate::eval::report::Confusion,
-    /// Per demo: its id and what the device recognised.
+    /// Per demo: its id and what was recognised (empty when rejected).
     pub recognised: Vec<(String, String)>,
+    /// Per demo: the best concept, what was recognised, the margin and the threshold's slack.
+    pub decisions: Vec<DemoRecall>,
+    /// The rejection rule used (`null`: every demo is named as its nearest concept).
+    pub rejection: Option<String>,
+    /// Demos rejected.
+    pub rejected: usize,
 }
 
 /// Has the device recognise every demo on its own (its tables name the concepts).
@@ -38,11 +105,23 @@ pub fn recall(
     features: &FeatureConfig,
     progress: &dyn Progress,
 ) -> Result<RecallReport, RecallError> {
+    recall_with(client, demos, features, None, progress)
+}
+
+/// [`recall`], rejecting on the host with `rejection` when given.
+pub fn recall_with(
+    client: &mut Client<impl link::Transport>,
+    demos: &[Demo],
+    features: &FeatureConfig,
+    rejection: Option<&HostRejection>,
+    progress: &dyn Progress,
+) -> Result<RecallReport, RecallError> {
     let labels = crate::eval::concept_names(demos);
     let n = labels.len();
     let mut counts = vec![vec![0usize; n]; n];
     let mut totals = vec![0usize; n];
     let mut recognised = Vec::new();
+    let mut decisions = Vec::new();
     let mut correct = 0;
     progress.start(demos.len() as u64, 0);
     for d in demos {
@@ -51,11 +130,21 @@ pub fn recall(
             .frames()
             .map(|f| f.iter().map(|&v| v as f32).collect())
             .collect();
-        let r = client.score(&frames).map_err(|source| RecallError {
+        let r = client.score(&frames).map_err(|source| RecallError::Link {
             id: d.id.clone(),
             source,
         })?;
-        let got = r.best_name.to_string();
+        let decision = match rejection {
+            None => DemoRecall {
+                id: d.id.clone(),
+                best: r.best_name.to_string(),
+                recognized_as: (!r.best_name.is_empty()).then(|| r.best_name.to_string()),
+                margin: None,
+                slack: None,
+            },
+            Some(h) => decide_on_host(h, d, &r)?,
+        };
+        let got = decision.recognized_as.clone().unwrap_or_default();
         let row = labels.iter().position(|c| *c == d.concept).expect("listed");
         totals[row] += 1;
         if let Some(col) = labels.iter().position(|c| *c == got) {
@@ -63,6 +152,7 @@ pub fn recall(
         }
         correct += usize::from(got == d.concept);
         recognised.push((d.id.clone(), got));
+        decisions.push(decision);
         progress.advance(1);
     }
     let percent = counts
@@ -85,5 +175,41 @@ pub fn recall(
         accuracy: correct as f64 / demos.len().max(1) as f64,
         confusion: crate::eval::report::Confusion { labels, percent },
         recognised,
+        rejected: decisions
+            .iter()
+            .filter(|d| d.recognized_as.is_none())
+            .count(),
+        decisions,
+        rejection: rejection.map(|h| h.config.describe()),
+    })
+}
+
+/// The memory's decision on the device's scores of one demo.
+fn decide_on_host(
+    h: &HostRejection,
+    d: &Demo,
+    r: &marionette_protocol::message::Ranking,
+) -> Result<DemoRecall, RecallError> {
+    let mem = h.memory;
+    let mut scores: Vec<(ModelId, f64)> = Vec::with_capacity(r.scores.len());
+    for s in &r.scores {
+        let id = ModelId::from(s.model_id);
+        if mem.model(id).map(|m| m.concept) != Some(s.concept_id.into()) {
+            return Err(RecallError::NotThisMemory {
+                id: d.id.clone(),
+                model: s.model_id,
+                concept: s.concept_id,
+            });
+        }
+        scores.push((id, f64::from(s.log_likelihood)));
+    }
+    let decision = reject::decide(mem, &h.thresholds, &scores, r.frames as usize);
+    let name = |c| mem.concept(c).map(|c| c.name.clone()).unwrap_or_default();
+    Ok(DemoRecall {
+        id: d.id.clone(),
+        best: decision.best.map(|(c, _)| name(c)).unwrap_or_default(),
+        recognized_as: decision.recognized.map(name),
+        margin: decision.margin.is_finite().then_some(decision.margin),
+        slack: decision.slack.is_finite().then_some(decision.slack),
     })
 }
