@@ -46,7 +46,9 @@ pub struct DemoArgs {
     #[arg(long)]
     can: bool,
     /// hil-sim's clock runs this many times faster than real time (babbling and performing wait on it).
-    #[arg(long, default_value_t = 16.0)]
+    /// 8 leaves the host 62 ms of wall time to feed the device's watchdog, which a machine busy with
+    /// other work still gives it; 16 (31 ms) is faster on an idle machine.
+    #[arg(long, default_value_t = 8.0)]
     speed: f64,
     /// For CI: babble and perform two concepts only, with 12 goals and one practice round.
     #[arg(long)]

@@ -73,12 +73,17 @@ impl<T: Transport> DeviceBody<'_, T> {
 }
 
 /// Plays after a late feed: at most this many times more, then the error stands.
-pub const LATE_FEED_RETRIES: usize = 2;
+pub const LATE_FEED_RETRIES: usize = 5;
+
+/// Wall time waited before the n-th play after a late feed, times n: a busy spell of the machine (other
+/// programs taking both cores) is let pass rather than met again at once.
+pub const LATE_FEED_PAUSE: Duration = Duration::from_millis(250);
 
 impl<T: Transport> Body for DeviceBody<'_, T> {
     /// Plays the program; when a feed of the watchdog may have come too late, what the camera saw is
-    /// thrown away and the program played again (at most [`LATE_FEED_RETRIES`] times; then the error),
-    /// after a second holding its first pose, whatever the servos did meanwhile.
+    /// thrown away and the program played again (at most [`LATE_FEED_RETRIES`] times, each after a
+    /// [`LATE_FEED_PAUSE`] times the attempt; then the error), after a second holding its first pose,
+    /// whatever the servos did meanwhile.
     fn play(
         &mut self,
         keyframes: &[Pose],
@@ -94,6 +99,7 @@ impl<T: Transport> Body for DeviceBody<'_, T> {
                 Err(MotorError::Watchdog { .. }) if attempt < LATE_FEED_RETRIES => {
                     self.late_feeds += 1;
                     attempt += 1;
+                    std::thread::sleep(LATE_FEED_PAUSE * attempt as u32);
                 }
                 Err(e) => return Err(e),
                 Ok(frames) => {
