@@ -15,7 +15,7 @@ use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal};
 use serde::{Deserialize, Serialize};
 
-use super::{dist, mean_position, Body, MotorError, Pose, CHANNELS};
+use super::{dist, mean_position, Body, Frame, MotorError, Pose, CHANNELS};
 
 /// Babbling settings.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -135,21 +135,47 @@ pub fn play_poses(
         last = *p;
     }
     let period = 1000.0 / rate_hz as f64;
-    let frames = body.play(&keyframes, rate_hz, 20.0)?;
-    let seen = ends
-        .iter()
-        .map(|&k| {
-            let end = k as f64 * period;
-            mean_position(&frames, end - 0.45 * period, end + 15.0).ok_or_else(|| {
-                MotorError::Camera {
-                    path: "(body)".into(),
-                    why: format!("no camera frame at {end:.0} ms of a babbling batch"),
-                }
+    let mut played_keyframes = 0;
+    let mut attempt = 0;
+    loop {
+        // Played again: the body holds the batch's last pose, so a second of the first pose first.
+        let lead = if attempt == 0 { 0 } else { rate_hz as usize };
+        let mut played = vec![keyframes[0]; lead];
+        played.extend_from_slice(&keyframes);
+        played_keyframes += played.len();
+        let frames: Vec<Frame> = body
+            .play(&played, rate_hz, 20.0)?
+            .into_iter()
+            .map(|f| Frame {
+                t_ms: f.t_ms - lead as f64 * period,
+                xy: f.xy,
             })
-        })
-        .collect::<Result<Vec<_>, _>>()?;
-    Ok((seen, keyframes.len() as f64 / rate_hz as f64 + 0.02))
+            .collect();
+        let seen = ends
+            .iter()
+            .map(|&k| {
+                let end = k as f64 * period;
+                mean_position(&frames, end - 0.45 * period, end + 15.0).ok_or_else(|| {
+                    MotorError::Camera {
+                        path: "(body)".into(),
+                        why: format!("no camera frame at {end:.0} ms of a babbling batch"),
+                    }
+                })
+            })
+            .collect::<Result<Vec<_>, _>>();
+        match seen {
+            Ok(seen) => {
+                return Ok((seen, played_keyframes as f64 / rate_hz as f64 + 0.02));
+            }
+            // A hole in the camera's record (its frames were late to the host on a busy machine).
+            Err(_) if attempt < CAMERA_HOLE_RETRIES => attempt += 1,
+            Err(e) => return Err(e),
+        }
+    }
 }
+
+/// Plays of a batch again after its camera record had a hole where a pose was to be seen, at most.
+pub const CAMERA_HOLE_RETRIES: usize = 2;
 
 /// Least-squares local map: image displacement ≈ J · pose change, ridge-regularised.
 fn fit_jacobian(deltas: &[[f64; CHANNELS]], moves: &[[f64; 2]]) -> DMatrix<f64> {
