@@ -4,11 +4,11 @@
 //! The link client gives each table its sequence and tag when it uploads it.
 
 use marionette_protocol::message::{Capacities, ModelKind as WireKind};
-use marionette_protocol::recall::{Calibration, RecallConfig};
+use marionette_protocol::recall::{Calibration, RecallConfig, RecallRule};
 use marionette_protocol::table::{model_table_with, ModelSpec, TableOptions};
 
 use crate::hmm::GaussianHmm;
-use crate::learner::{Memory, Model, ModelKind};
+use crate::learner::{Memory, Model, ModelKind, Rules};
 
 /// The f32 arrays of one model, owned (a [`ModelSpec`] borrows them).
 pub struct ModelArrays {
@@ -130,10 +130,24 @@ fn to_u16(what: &'static str, id: u32) -> Result<u16, TableBuildError> {
     u16::try_from(id).map_err(|_| TableBuildError::Id { what, id })
 }
 
+/// The recall rule the device must rank by to recognise as the host's recall does for `mem`: its
+/// learner's rules (`Paper`: prototypes first; `AllModels`: every model), no rejection.
+pub fn recall_config(mem: &Memory) -> RecallConfig {
+    let rule = match mem.config.rules {
+        Rules::Paper => RecallRule::Paper,
+        Rules::AllModels => RecallRule::AllModels,
+    };
+    RecallConfig {
+        rule,
+        reject: false,
+    }
+}
+
 /// The models of `mem` that a device with `caps` can hold: every LTM prototype, then the most recent WM
-/// exemplars that fit (by count and table size); the paper's recall rule, default calibrations.
+/// exemplars that fit (by count and table size); the memory's recall rule ([`recall_config`]), default
+/// calibrations (log-likelihood per frame ranks one demonstration's models exactly as the log-likelihood).
 pub fn model_table_for(mem: &Memory, caps: &Capacities) -> Result<BuiltTable, TableBuildError> {
-    model_table_recall(mem, caps, RecallConfig::default(), |_| Calibration::DEFAULT)
+    model_table_recall(mem, caps, recall_config(mem), |_| Calibration::DEFAULT)
 }
 
 /// As [`model_table_for`], with the recall rule and rejection flag `recall` and each model's calibration

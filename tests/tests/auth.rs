@@ -1,7 +1,7 @@
 //! Authentication against the `hil-sim` binary, over serial and over CAN, through the host's client: the
 //! owner provisions the device and works as before; unsigned, forged, other-key and replayed changes are
 //! refused with their reason and leave the active tables and the servos as they were; `Stop` works for
-//! anyone.
+//! anyone; a rolled-back or another device's table is refused.
 
 use std::ffi::OsStr;
 use std::path::Path;
@@ -231,4 +231,86 @@ fn python_signer_over_serial() {
 #[test]
 fn python_signer_over_can() {
     python_signer(true);
+}
+
+/// Rollback and copied tables, over serial: a table whose sequence is below the active one's is refused
+/// (`RolledBack`, naming both) unless sent with the owner's signed `TableActivateRollback`, and a table
+/// sealed with another device's key is refused (`TableTag`); each refusal leaves the active table as it was.
+#[test]
+fn a_rolled_back_or_foreign_table_is_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let key_path = dir.path().join("device.key");
+    let key = write_new_key(&key_path).unwrap();
+    let sim = start_hil_sim(&[OsStr::new("--provisioning")]);
+    let mut owner = Client::connect(transport(&sim, false), config()).unwrap();
+    owner.provision(&key).unwrap();
+    owner.set_signer(Some(Signer::from_key_file(&key_path).unwrap()));
+    let active = |c: &mut AnyClient| c.table_status(TableKind::Models).unwrap().active.unwrap();
+    let old = example_model_table(3, 4, 0.0);
+    let new = example_model_table(2, 3, 5.0);
+    let first = owner.upload(TableKind::Models, &old).unwrap();
+    let second = owner.upload(TableKind::Models, &new).unwrap();
+    assert_eq!((first.sequence, second.sequence), (1, 2));
+    let now = active(&mut owner);
+    assert_eq!((now.sequence, now.crc), (2, second.crc));
+
+    // The old table at its old sequence: refused, naming both sequences.
+    assert_eq!(
+        refusal(owner.upload_as(TableKind::Models, &old, 1, false)),
+        WireError::RolledBack {
+            active: 2,
+            offered: 1
+        }
+    );
+    assert_eq!(active(&mut owner), now);
+    // Nobody else may ask for the rollback (the serial port takes one client at a time).
+    drop(owner);
+    let mut stranger = Client::connect(transport(&sim, false), config()).unwrap();
+    assert_eq!(
+        refusal(stranger.request(&Request::TableActivateRollback(TableKind::Models))),
+        WireError::Unauthenticated(AuthError::Missing)
+    );
+    drop(stranger);
+    let mut owner = Client::connect_signed(
+        transport(&sim, false),
+        config(),
+        Signer::from_key_file(&key_path).unwrap(),
+    )
+    .unwrap_or_else(|e| panic!("{}", chain(&e)));
+    assert_eq!(active(&mut owner), now);
+    // The owner's explicit rollback takes it: the very table of the first upload is active again.
+    let back = owner
+        .upload_as(TableKind::Models, &old, 1, true)
+        .unwrap_or_else(|e| panic!("{}", chain(&e)));
+    assert_eq!(back.crc, first.crc);
+    let now = active(&mut owner);
+    assert_eq!((now.sequence, now.crc), (1, first.crc));
+
+    // A table sealed with another device's key (copied from it), uploaded through the owner's signed
+    // requests: whole and valid, but not this device's.
+    let mut foreign = new.clone();
+    let other = Authenticator::new(&Key::from_bytes([0x44; 32]));
+    marionette_protocol::table::seal(&mut foreign, 5, Some(&other)).unwrap();
+    let mut reqs = marionette_protocol::table::table_chunks(TableKind::Models, &foreign);
+    let activate = reqs.pop().expect("table_chunks ends with an activate");
+    for r in &reqs {
+        owner.request(r).unwrap_or_else(|e| panic!("{}", chain(&e)));
+    }
+    assert_eq!(
+        owner
+            .request(&Request::TableVerify(TableKind::Models))
+            .unwrap(),
+        Response::Ok
+    );
+    assert_eq!(
+        refusal(owner.request(&activate)),
+        WireError::TableTag(TableKind::Models)
+    );
+    assert_eq!(active(&mut owner), now);
+    // The same table sealed by the owner is taken.
+    let sealed = owner.upload(TableKind::Models, &new).unwrap();
+    assert_eq!(active(&mut owner).sequence, sealed.sequence);
+    assert_eq!(sealed.sequence, 2);
+    drop(owner);
+    assert_eq!(sim.terminate().unwrap().code(), Some(0));
 }

@@ -29,9 +29,7 @@ fn teach_and_recall(can: bool) {
     let port = port.display().to_string();
     let memory = dir.path().join("memory.json");
     ok(
-        // The device recognises by the paper's rule (best prototype first) until the model table carries
-        // the memory's rule, so the host side of this comparison learns with the paper's rules too.
-        teach(&port, can, &train, &memory, fold, &["--rules", "paper"])
+        teach(&port, can, &train, &memory, fold, &[])
             .env("MARIONETTE_KEY", &sim.key)
             .output()
             .unwrap(),
@@ -68,7 +66,7 @@ fn teach_and_recall(can: bool) {
     let cfg = EvalConfig {
         folds: 5,
         seed: 1,
-        learner: LearnerConfig::paper(),
+        learner: LearnerConfig::default(),
         features: feats,
         orders: 1,
         teacher_error: None,
