@@ -184,62 +184,6 @@ impl OpenSet {
     }
 }
 
-/// `open_set.svg`: unseen demos rejected against taught demos falsely rejected as every threshold moves,
-/// the calibrated thresholds marked.
-pub fn plot(path: &std::path::Path, o: &OpenSet) -> super::plots::PlotResult {
-    use plotters::prelude::*;
-    // Drawn into memory, then written atomically (never through a link at the path).
-    let mut svg = String::new();
-    {
-        let root = SVGBackend::with_string(&mut svg, (560, 480)).into_drawing_area();
-        root.fill(&WHITE)?;
-        let mut chart = ChartBuilder::on(&root)
-            .caption(
-                "Rejection: unseen concepts against taught ones",
-                ("sans-serif", 18),
-            )
-            .margin(12)
-            .x_label_area_size(40)
-            .y_label_area_size(50)
-            .build_cartesian_2d(0f64..100f64, 0f64..100f64)?;
-        chart
-            .configure_mesh()
-            .x_desc("taught demos falsely rejected (%)")
-            .y_desc("unseen demos rejected (%)")
-            .draw()?;
-        chart
-            .draw_series(LineSeries::new(
-                o.trade_off
-                    .iter()
-                    .map(|t| (100.0 * t.taught_rejected, 100.0 * t.unseen_rejected)),
-                BLUE.stroke_width(2),
-            ))?
-            .label("every threshold shifted")
-            .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], BLUE.stroke_width(2)));
-        chart
-            .draw_series(std::iter::once(Circle::new(
-                (100.0 * o.taught_rejected, 100.0 * o.unseen_rejected),
-                5,
-                RED.filled(),
-            )))?
-            .label(format!(
-                "calibrated: {:.1} % unseen, {:.1} % taught rejected",
-                100.0 * o.unseen_rejected,
-                100.0 * o.taught_rejected
-            ))
-            .legend(|(x, y)| Circle::new((x + 8, y), 4, RED.filled()));
-        chart
-            .configure_series_labels()
-            .position(SeriesLabelPosition::LowerRight)
-            .background_style(WHITE.mix(0.8))
-            .border_style(BLACK)
-            .draw()?;
-        root.present()?;
-    }
-    crate::fsutil::write_atomic(path, svg.as_bytes())?;
-    Ok(())
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;

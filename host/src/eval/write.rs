@@ -97,7 +97,7 @@ pub fn write_report(report: &Report, dir: &Path) -> Result<(), WriteError> {
         plots::proto_symbols(p, &report.proto_symbol_space, &report.confusion.labels)
     })?;
     if let Some(o) = &report.open_set {
-        plot("open_set.svg", &|p| super::open_set::plot(p, o))?;
+        plot("open_set.svg", &|p| super::plots::open_set(p, o))?;
     }
     plot("confusion.svg", &|p| plots::confusion(p, &report.confusion))
 }
@@ -126,7 +126,7 @@ impl CurveReport {
         for c in &self.per_class {
             if let Some(o) = &c.open_set {
                 let p = dir.join(open_set_curve_file(c.k));
-                super::open_set::plot(&p, o).map_err(plot(p.clone()))?;
+                super::plots::open_set(&p, o).map_err(plot(p.clone()))?;
             }
         }
         Ok(())
