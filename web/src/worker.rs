@@ -8,7 +8,7 @@ use std::collections::HashMap;
 use std::sync::mpsc::Receiver;
 
 use marionette_host::data::{Demo, Point};
-use marionette_host::learner::{ConceptId, Judgment, Learner, Memory, ModelId, Rules, Teacher};
+use marionette_host::learner::{ConceptId, Judgment, Learner, Memory, ModelId, Teacher};
 use marionette_host::teach::{EarlyGuess, Session, SessionError};
 
 use crate::messages::{FromPage, Phase, ToPage};
@@ -342,15 +342,13 @@ impl Worker<'_, '_> {
 }
 
 /// The device's own answer for a whole stroke of `scores`: the concept its early guesses settle on or not.
-/// The device ranks by the paper's rule (the LTM prototypes once the table holds any, else every model;
-/// every prototype is in the table), whatever rules the memory was taught by, since the model table
-/// carries no rule yet; when it carries the memory's, this is the memory's rule too.
+/// The model table carries the memory's recall rule, so the device ranks as the memory's own recall does.
 pub fn device_answer(memory: &Memory, scores: &[(ModelId, f64)]) -> Option<ConceptId> {
-    let mut as_device = memory.clone();
-    as_device.config.rules = Rules::Paper;
-    Learner { memory: as_device }
-        .recall_scored(scores)
-        .map(|r| r.concept)
+    Learner {
+        memory: memory.clone(),
+    }
+    .recall_scored(scores)
+    .map(|r| r.concept)
 }
 
 fn name_of(memory: &Memory, c: ConceptId) -> String {
