@@ -3,8 +3,8 @@
 use indicatif::{ProgressBar, ProgressStyle};
 use marionette_host::progress::Progress;
 
-/// A bar of demos; cleared when dropped.
-pub struct Bar(ProgressBar);
+/// A bar of demos; cleared when dropped, or left on the screen (its message emptied) when `kept`.
+pub struct Bar(ProgressBar, bool);
 
 impl Bar {
     /// A bar drawn with `template` (indicatif's syntax; `{msg}` is the demo at hand or `message`).
@@ -16,7 +16,14 @@ impl Bar {
                 .progress_chars("=> "),
         );
         bar.set_message(message.to_string());
-        Bar(bar)
+        Bar(bar, false)
+    }
+
+    /// A bar drawn with `template` that stays on the screen when dropped.
+    pub fn kept(template: &str) -> Self {
+        let mut bar = Bar::new(template, "");
+        bar.1 = true;
+        bar
     }
 
     /// A bar of demos with the one at hand after it.
@@ -42,6 +49,11 @@ impl Progress for Bar {
 
 impl Drop for Bar {
     fn drop(&mut self) {
-        self.0.finish_and_clear();
+        if self.1 {
+            self.0.set_message("");
+            self.0.finish();
+        } else {
+            self.0.finish_and_clear();
+        }
     }
 }

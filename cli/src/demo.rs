@@ -3,9 +3,9 @@
 
 use std::path::PathBuf;
 
+use crate::bar::Bar;
 use anyhow::{Context, Result};
 use clap::Args;
-use indicatif::{ProgressBar, ProgressStyle};
 
 use marionette_host::data;
 use marionette_host::fsutil::Outputs;
@@ -64,45 +64,15 @@ pub struct DemoArgs {
 /// One bar per phase, left on the screen when the phase ends.
 struct PhaseBars;
 
-struct PhaseBar(ProgressBar);
-
-impl Progress for PhaseBar {
-    fn start(&self, total: u64, done: u64) {
-        self.0.set_length(total);
-        self.0.set_position(done);
-    }
-
-    fn describe(&self, what: &str) {
-        self.0.set_message(what.to_string());
-    }
-
-    fn advance(&self, steps: u64) {
-        self.0.inc(steps);
-    }
-}
-
-impl Drop for PhaseBar {
-    fn drop(&mut self) {
-        self.0.set_message("");
-        self.0.finish();
-    }
-}
-
 impl Phases for PhaseBars {
     fn phase(&self, name: &'static str) -> Box<dyn Progress + '_> {
         let unit = match name {
             "teach" | "recall" => "demos",
             _ => "concepts",
         };
-        let bar = ProgressBar::new(0);
-        bar.set_style(
-            ProgressStyle::with_template(&format!(
-                "{name:>8} [{{bar:40}}] {{pos}}/{{len}} {unit} {{elapsed:>4}} {{msg}}"
-            ))
-            .expect("valid template")
-            .progress_chars("=> "),
-        );
-        Box::new(PhaseBar(bar))
+        Box::new(Bar::kept(&format!(
+            "{name:>8} [{{bar:40}}] {{pos}}/{{len}} {unit} {{elapsed:>4}} {{msg}}"
+        )))
     }
 }
 
