@@ -226,6 +226,12 @@ pub struct TeachArgs {
     /// hil-sim's camera socket: every new concept gets a motor program by babbling (Figure 3, line 27).
     #[arg(long)]
     camera: Option<PathBuf>,
+    /// The memory rejects from now on (recorded in it): every model table written from it carries its
+    /// concepts' rejection thresholds, so the device answers "none of the concepts" where the best concept
+    /// scores below its threshold (host/README.md, Rejection). A memory that records it keeps rejecting
+    /// without the flag.
+    #[arg(long)]
+    reject: bool,
 }
 
 /// Runs a teach session against the device.
@@ -238,7 +244,10 @@ pub fn run_teach(a: &TeachArgs, config: &LearnerConfig, features: &FeatureConfig
     outputs.claim_in_place(&marionette_host::teach::Journal::path_for(&a.memory))?;
     let demos = data::load(&a.data)?;
     features.check(&a.data, &demos)?;
-    let memory = open_memory(&a.memory, config, a.seed)?;
+    let mut memory = open_memory(&a.memory, config, a.seed)?;
+    if a.reject {
+        memory.reject.get_or_insert_with(RejectConfig::default);
+    }
     let mut robot = DeviceRobot::new(a.link.connect()?);
     if let Some(c) = &a.camera {
         robot.camera = Some(marionette_host::motor::camera::CameraClient::connect(
@@ -304,7 +313,9 @@ pub struct RecallArgs {
     #[arg(long)]
     json: bool,
     /// Answer "unknown" (no concept) where the best concept scores below its threshold, calibrated from
-    /// the training demos of --memory (host/README.md, Rejection); `--json` then has `recognized_as: null`.
+    /// the training demos of --memory (host/README.md, Rejection), deciding on the device's scores as the
+    /// device does; `--json` then has `recognized_as: null`. Without it the device's own answer is
+    /// reported, which rejects too when the memory it was taught records rejection (`teach --reject`).
     #[arg(long, requires = "memory")]
     reject: bool,
     /// The memory the device was taught (its tables), whose thresholds --reject uses.
@@ -325,7 +336,7 @@ pub fn run_recall(a: &RecallArgs, features: &FeatureConfig) -> Result<()> {
     }
     let memory = a.memory.as_deref().map(Memory::load).transpose()?;
     let rejection = match (&memory, a.reject) {
-        (Some(m), true) => Some(HostRejection::calibrate(m, RejectConfig::default())),
+        (Some(m), true) => Some(HostRejection::calibrate(m, m.reject.unwrap_or_default())),
         _ => None,
     };
     let progress = Bar::demos();

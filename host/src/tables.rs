@@ -4,11 +4,12 @@
 //! The link client gives each table its sequence and tag when it uploads it.
 
 use marionette_protocol::message::{Capacities, ModelKind as WireKind};
-use marionette_protocol::recall::{Calibration, RecallConfig, RecallRule};
+use marionette_protocol::recall::{Calibration, RecallConfig};
 use marionette_protocol::table::{model_table_with, ModelSpec, TableOptions};
 
 use crate::hmm::GaussianHmm;
-use crate::learner::{Memory, Model, ModelKind, Rules};
+use crate::learner::reject::{self, Thresholds};
+use crate::learner::{Memory, Model, ModelKind};
 
 /// The f32 arrays of one model, owned (a [`ModelSpec`] borrows them).
 pub struct ModelArrays {
@@ -130,24 +131,23 @@ fn to_u16(what: &'static str, id: u32) -> Result<u16, TableBuildError> {
     u16::try_from(id).map_err(|_| TableBuildError::Id { what, id })
 }
 
-/// The recall rule the device must rank by to recognise as the host's recall does for `mem`: its
-/// learner's rules (`Paper`: prototypes first; `AllModels`: every model), no rejection.
+/// The recall settings the device must decide by to recognise as the host's recall does for `mem`: its
+/// learner's rules (`Paper`: prototypes first; `AllModels`: every model), rejection when the memory
+/// records it ([`Memory::reject`]).
 pub fn recall_config(mem: &Memory) -> RecallConfig {
-    let rule = match mem.config.rules {
-        Rules::Paper => RecallRule::Paper,
-        Rules::AllModels => RecallRule::AllModels,
-    };
-    RecallConfig {
-        rule,
-        reject: false,
-    }
+    reject::recall_config(mem)
 }
 
 /// The models of `mem` that a device with `caps` can hold: every LTM prototype, then the most recent WM
-/// exemplars that fit (by count and table size); the memory's recall rule ([`recall_config`]), default
-/// calibrations (log-likelihood per frame ranks one demonstration's models exactly as the log-likelihood).
+/// exemplars that fit (by count and table size); the memory's recall settings ([`recall_config`]). Each
+/// model's calibration is the per-frame log-likelihood (which ranks one demonstration's models exactly as
+/// the log-likelihood) against its concept's rejection threshold when the memory rejects
+/// ([`Thresholds::of_memory`]; `-inf` otherwise), so the device answers as `learner::reject::decide`.
 pub fn model_table_for(mem: &Memory, caps: &Capacities) -> Result<BuiltTable, TableBuildError> {
-    model_table_recall(mem, caps, recall_config(mem), |_| Calibration::DEFAULT)
+    let thresholds = Thresholds::of_memory(mem);
+    model_table_recall(mem, caps, recall_config(mem), |m| {
+        thresholds.calibration(m.concept)
+    })
 }
 
 /// As [`model_table_for`], with the recall rule and rejection flag `recall` and each model's calibration

@@ -1,14 +1,44 @@
-//! Rejection end to end: a device taught all concepts of a fold but one, `marionette recall --reject`
-//! answers "unknown" (`recognized_as: null`) for most demos of the concept it never saw, as the host's own
-//! rejection does on the same memory, and names most of the taught ones.
+//! Rejection end to end: a device taught with `teach --reject` all concepts of a fold but one answers
+//! "unknown" on its own (`recognized: None`, empty `best_name`, in its `Ranking` and in every early `Guess`)
+//! for most demos of the concept it never saw, exactly where the host's rejection (`learner::reject`) on
+//! the same memory does, and names most of the taught ones. `marionette recall` reports the device's own
+//! answers; `recall --reject --memory` decides on the device's scores and checks that the device agrees.
 
 use marionette_host::data::{self, jsonl, FeatureConfig};
-use marionette_host::learner::reject::{self, RejectConfig, Thresholds};
+use marionette_host::hmm::Sequence;
+use marionette_host::learner::reject::{self, Thresholds};
 use marionette_host::learner::{Learner, Memory};
+use marionette_link::{self as link, ClientConfig, Signer};
 use marionette_tests::{ok, recall, recall_json_of, split, start_owned, teach};
 
+/// How far the device's f32 per-frame score of a prefix of `frames` frames may be from the host's f64 one:
+/// the device/host agreement test's 1e-3 relative or 1e-2 absolute on the log-likelihood.
+fn tolerance(per_frame: f64, frames: usize) -> f64 {
+    1e-3 * per_frame.abs() + 1e-2 / frames.max(1) as f64
+}
+
+/// The host's decision on the first `k` frames of `x`, and whether a device scoring in f32 could decide
+/// otherwise (the best concept's score within [`tolerance`] of its threshold or of the runner-up's).
+fn host_decision(
+    learner: &Learner,
+    th: &Thresholds,
+    x: &Sequence,
+    k: usize,
+) -> (reject::Decision, bool) {
+    let frames: Vec<&[f64]> = x.frames().take(k).collect();
+    let prefix = Sequence::from_frames(&frames).unwrap();
+    let scores = learner.score(&prefix);
+    let d = reject::decide(&learner.memory, th, &scores, k);
+    let best = d.best.map_or(0.0, |(_, m)| {
+        let ll = scores.iter().find(|s| s.0 == m).unwrap().1;
+        reject::per_frame(ll, k)
+    });
+    let tol = tolerance(best, k);
+    (d, d.slack.abs() < tol || d.margin.abs() < tol)
+}
+
 #[test]
-fn recall_with_reject_answers_unknown_for_a_concept_never_taught() {
+fn a_device_taught_with_reject_answers_unknown_for_a_concept_never_taught_as_the_host_does() {
     let dir = tempfile::tempdir().unwrap();
     let fold = 0;
     let (train, test) = split(dir.path(), fold);
@@ -24,56 +54,117 @@ fn recall_with_reject_answers_unknown_for_a_concept_never_taught() {
     let port = sim.serial().display().to_string();
     let memory = dir.path().join("memory.json");
     ok(
-        teach(&port, false, &train, &memory, fold, &[])
+        teach(&port, false, &train, &memory, fold, &["--reject"])
             .env("MARIONETTE_KEY", &sim.key)
             .output()
             .unwrap(),
         "teach",
     );
+    let learner = Learner {
+        memory: Memory::load(&memory).unwrap(),
+    };
+    let mem = &learner.memory;
+    assert!(mem.reject.is_some(), "teach --reject records it");
+    let th = Thresholds::of_memory(mem);
+    assert!(!th.per_concept.is_empty());
+
+    // The device's own answers.
+    let mut c = recall(&port, false, &test);
+    c.env("MARIONETTE_KEY", &sim.key);
+    let own = recall_json_of(c);
+    assert!(own["rejection"].is_null(), "{}", own["rejection"]);
+    // The host deciding on the device's scores: it checks the device's answer on every demo (the command
+    // fails otherwise) and gives the same report.
     let mut c = recall(&port, false, &test);
     c.env("MARIONETTE_KEY", &sim.key)
         .arg("--reject")
         .arg("--memory")
         .arg(&memory);
-    let r = recall_json_of(c);
-    assert!(
-        r["rejection"].as_str().unwrap().contains("quantile"),
-        "{}",
-        r["rejection"]
-    );
+    let checked = recall_json_of(c);
+    assert!(checked["rejection"].as_str().unwrap().contains("quantile"));
+    assert_eq!(own["recognised"], checked["recognised"]);
+    assert_eq!(own["rejected"], checked["rejected"]);
 
-    // The host's rejection on the same memory, from its own (f64) scores.
-    let learner = Learner {
-        memory: Memory::load(&memory).unwrap(),
-    };
-    let mem = &learner.memory;
-    let thresholds = Thresholds::calibrate(mem, &RejectConfig::default());
     let feats = FeatureConfig::default();
     let test_demos = data::load(&test).unwrap();
-    let decisions = r["decisions"].as_array().unwrap();
-    assert_eq!(decisions.len(), test_demos.len());
+    let (own_d, checked_d) = (
+        own["decisions"].as_array().unwrap(),
+        checked["decisions"].as_array().unwrap(),
+    );
+    assert_eq!(own_d.len(), test_demos.len());
+    let name = |c: Option<u32>| c.map(|c| mem.concept(c).unwrap().name.clone());
+
+    // Every test demo streamed with a guess after every frame: the device's early guesses (ll/T of the
+    // frames so far against the threshold), its final ranking and `recall`'s report agree with the host.
+    let signer = Signer::from_key_file(&sim.key).unwrap();
+    let mut client = link::open_with(&port, false, ClientConfig::default(), Some(signer)).unwrap();
     let (mut unseen_n, mut unseen_rejected, mut taught_n, mut taught_rejected) = (0, 0, 0, 0);
-    let mut same = 0;
-    for (d, got) in test_demos.iter().zip(decisions) {
-        assert_eq!(got["id"], d.id.as_str());
+    let (mut prefixes, mut close_calls) = (0, 0);
+    for ((d, o), h) in test_demos.iter().zip(own_d).zip(checked_d) {
+        assert_eq!(o["id"], d.id.as_str());
         let x = feats.extract(d);
-        let host = reject::decide(mem, &thresholds, &learner.score(&x), x.len());
-        let host_name = host
-            .recognized
-            .map(|c| mem.concept(c).unwrap().name.clone());
-        let device_name = got["recognized_as"].as_str().map(str::to_string);
-        // The device scores in f32: only a demo within a hair of its threshold may go the other way.
-        if host_name == device_name {
-            same += 1;
-        } else {
-            assert!(
-                host.slack.abs() < 1e-3,
-                "{}: host {host:?}, device {got}",
-                d.id
-            );
+        let frames: Vec<Vec<f32>> = x
+            .frames()
+            .map(|f| f.iter().map(|&v| v as f32).collect())
+            .collect();
+        client.demo_begin(x.dim(), 1).unwrap();
+        let mut last = None;
+        for (k, f) in frames.iter().enumerate() {
+            let g = client
+                .demo_frame(f, true)
+                .unwrap()
+                .unwrap_or_else(|| panic!("{}: no guess after frame {}", d.id, k + 1));
+            assert_eq!(g.frames as usize, k + 1);
+            // The name follows the decision: empty when rejected.
+            assert_eq!(g.name.is_empty(), g.recognized.is_none(), "{g:?}");
+            let k = k + 1;
+            if k % 4 == 0 || k == frames.len() {
+                let (host, close) = host_decision(&learner, &th, &x, k);
+                prefixes += 1;
+                if host.recognized.map(|c| c as u16) != g.recognized {
+                    assert!(close, "{} at frame {k}: host {host:?}, device {g:?}", d.id);
+                    close_calls += 1;
+                } else if let Some(c) = host.recognized {
+                    assert_eq!(g.name.as_str(), name(Some(c)).unwrap());
+                }
+            }
+            last = Some(g);
         }
-        let rejected = got["recognized_as"].is_null();
-        assert_eq!(rejected, got["slack"].as_f64().unwrap() < 0.0, "{got}");
+        let ranking = client.demo_end().unwrap();
+        assert_eq!(ranking.frames as usize, frames.len());
+        let last = last.unwrap();
+        // The guess at the last frame is the ranking's decision.
+        assert_eq!(
+            (last.recognized, last.name.as_str(), last.margin.to_bits()),
+            (
+                ranking.recognized,
+                ranking.best_name.as_str(),
+                ranking.margin.to_bits()
+            ),
+            "{}",
+            d.id
+        );
+        // `recall` reports what the device answered, with its best_name.
+        let device_name = ranking
+            .recognized
+            .map(|_| ranking.best_name.to_string())
+            .filter(|n| !n.is_empty());
+        assert_eq!(o["recognized_as"].as_str(), device_name.as_deref(), "{o}");
+        assert_eq!(o["best"].as_str().unwrap(), ranking.best_name.as_str());
+        assert_eq!(h["recognized_as"], o["recognized_as"], "{h}");
+        // The host's decision on the device's own scores is the device's, bit for bit.
+        let scores: Vec<(u32, f64)> = ranking
+            .scores
+            .iter()
+            .map(|s| (u32::from(s.model_id), f64::from(s.log_likelihood)))
+            .collect();
+        let on_device_scores = reject::decide(mem, &th, &scores, frames.len());
+        assert_eq!(
+            on_device_scores.recognized.map(|c| c as u16),
+            ranking.recognized
+        );
+        let rejected = ranking.recognized.is_none();
+        assert_eq!(rejected, h["slack"].as_f64().unwrap() < 0.0, "{h}");
         if d.concept == unseen {
             unseen_n += 1;
             unseen_rejected += usize::from(rejected);
@@ -84,17 +175,12 @@ fn recall_with_reject_answers_unknown_for_a_concept_never_taught() {
     }
     println!(
         "unseen rejected {unseen_rejected} of {unseen_n}, taught {taught_rejected} of {taught_n}; \
-         device and host agree on {same} of {}",
-        test_demos.len()
-    );
-    assert!(
-        same + 1 >= test_demos.len(),
-        "{same} of {}",
-        test_demos.len()
+         {prefixes} prefixes compared, {close_calls} decided otherwise within f32 rounding"
     );
     assert!(unseen_n > 0 && taught_n > 0);
+    assert!(100 * close_calls <= prefixes, "{close_calls} of {prefixes}");
     assert_eq!(
-        r["rejected"].as_u64().unwrap() as usize,
+        own["rejected"].as_u64().unwrap() as usize,
         unseen_rejected + taught_rejected
     );
     assert!(
@@ -102,6 +188,6 @@ fn recall_with_reject_answers_unknown_for_a_concept_never_taught() {
         "unseen rejected {unseen_rejected} of {unseen_n}, taught {taught_rejected} of {taught_n}"
     );
     // A rejected demo counts as not recognised.
-    let accuracy = r["accuracy"].as_f64().unwrap();
+    let accuracy = own["accuracy"].as_f64().unwrap();
     assert!(accuracy <= (taught_n - taught_rejected) as f64 / test_demos.len() as f64 + 1e-9);
 }

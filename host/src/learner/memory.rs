@@ -80,6 +80,11 @@ pub struct Memory {
     /// Motor programs made by babbling (absent from files written before babbling, or without any).
     #[serde(default, skip_serializing_if = "crate::motor::MotorMemory::is_empty")]
     pub motor: crate::motor::MotorMemory,
+    /// Rejection, when the memory rejects (`teach --reject`): every model table written from it carries its
+    /// concepts' thresholds calibrated with these settings, so the device may answer "none of the
+    /// concepts" (absent: it always names one).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub reject: Option<super::reject::RejectConfig>,
     pub(crate) next_model: ModelId,
     pub(crate) next_concept: ConceptId,
     pub(crate) rng: rand_chacha::ChaCha8Rng,
@@ -200,6 +205,7 @@ impl Memory {
             models: Vec::new(),
             demos_seen: 0,
             motor: Default::default(),
+            reject: None,
             next_model: 1,
             next_concept: 1,
             rng: rand_chacha::ChaCha8Rng::seed_from_u64(seed),

@@ -13,46 +13,18 @@
 
 use std::collections::BTreeMap;
 
-use serde::{Deserialize, Serialize};
+use marionette_protocol::message::ModelKind as WireKind;
+use marionette_protocol::recall::{
+    self, Calibration, Candidate, RecallConfig, RecallRule, ScoreNorm,
+};
+use serde::Serialize;
 
 use super::ids::{ConceptId, ModelId};
 use super::memory::{Memory, ModelKind};
-use super::rank::rank_concepts;
+use super::Rules;
 
-/// How thresholds are calibrated.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
-pub struct RejectConfig {
-    /// Quantile of the concept's held-out per-frame scores the threshold starts from.
-    pub quantile: f64,
-    /// Subtracted from it (nats per frame).
-    pub margin: f64,
-    /// Subtracted from a lone exemplar's own per-frame score (nats per frame).
-    pub single_margin: f64,
-}
-
-impl Default for RejectConfig {
-    fn default() -> Self {
-        RejectConfig {
-            quantile: 0.1,
-            margin: 0.25,
-            single_margin: 1.6,
-        }
-    }
-}
-
-impl RejectConfig {
-    /// The rule in words, for reports.
-    pub fn describe(&self) -> String {
-        format!(
-            "per concept, on the per-frame log-likelihood (ll/T) of its best model: the {} % quantile of \
-             the concept's own training demos' scores (each scored without the exemplar made from it) \
-             minus {} nats per frame; a concept of one exemplar: that exemplar's own score minus {}",
-            100.0 * self.quantile,
-            self.margin,
-            self.single_margin
-        )
-    }
-}
+mod config;
+pub use config::RejectConfig;
 
 /// A score as rejection compares it: nats per frame.
 pub fn per_frame(log_likelihood: f64, frames: usize) -> f64 {
@@ -129,16 +101,86 @@ pub struct Decision {
     pub margin: f64,
 }
 
-/// Decides on one demo: the best concept as recall ranks them ([`Memory::ranked_kinds`], ties to the lower
-/// model id), rejected when its per-frame score is below its threshold.
+/// The recall rule of `mem`'s learner as a model table carries it: the paper's (prototypes first) or
+/// every model.
+pub fn recall_rule(mem: &Memory) -> RecallRule {
+    match mem.config.rules {
+        Rules::Paper => RecallRule::Paper,
+        Rules::AllModels => RecallRule::AllModels,
+    }
+}
+
+/// What a model table written from `mem` decides with: the memory's rule, rejection as the memory records
+/// it ([`Memory::reject`]).
+pub fn recall_config(mem: &Memory) -> RecallConfig {
+    RecallConfig {
+        rule: recall_rule(mem),
+        reject: mem.reject.is_some(),
+    }
+}
+
+impl Thresholds {
+    /// The thresholds a model table written from `mem` carries: calibrated with the memory's own
+    /// [`RejectConfig`], none when it does not reject.
+    pub fn of_memory(mem: &Memory) -> Thresholds {
+        mem.reject
+            .map(|cfg| Thresholds::calibrate(mem, &cfg))
+            .unwrap_or_default()
+    }
+
+    /// The calibration of a model of `concept` in a model table: the per-frame log-likelihood, unscaled,
+    /// against the concept's threshold (in f32, as the table holds it; `-inf`: never rejects).
+    pub fn calibration(&self, concept: ConceptId) -> Calibration {
+        Calibration {
+            norm: ScoreNorm::PerFrame,
+            offset: 0.0,
+            scale: 1.0,
+            reject_below: self.of(concept) as f32,
+        }
+    }
+}
+
+/// A host id as the wire's 16 bits. Tables refuse larger ids, so only a memory no device can hold meets
+/// the fallback; it serves there to break ties only (models) or is never met (concepts: one per name).
+fn wire_id(id: u32) -> u16 {
+    u16::try_from(id).unwrap_or(u16::MAX)
+}
+
+/// Decides on one demo with `thresholds` by the device's own decision (`marionette_protocol::recall::decide`
+/// over the f32 scores, the memory's rule, rejection on), so the host and a device holding the same
+/// thresholds answer alike: the best concept as recall ranks them ([`Memory::ranked_kinds`], ties to the
+/// lower model id), rejected when its per-frame score is below its threshold. Scores of models not in
+/// `mem` are ignored.
 pub fn decide(
     mem: &Memory,
     thresholds: &Thresholds,
     scores: &[(ModelId, f64)],
     frames: usize,
 ) -> Decision {
-    let ranked = rank_concepts(mem, scores, mem.ranked_kinds());
-    let Some(best) = ranked.first() else {
+    let models: Vec<(ModelId, ConceptId)> = scores
+        .iter()
+        .filter_map(|&(id, _)| mem.model(id).map(|m| (id, m.concept)))
+        .collect();
+    let candidates = scores.iter().filter_map(|&(id, ll)| {
+        let m = mem.model(id)?;
+        Some(Candidate {
+            model_id: wire_id(id),
+            kind: match m.kind {
+                ModelKind::Prototype => WireKind::Prototype,
+                ModelKind::Exemplar => WireKind::Exemplar,
+            },
+            concept_id: wire_id(m.concept),
+            calibration: thresholds.calibration(m.concept),
+            log_likelihood: ll as f32,
+        })
+    });
+    let config = RecallConfig {
+        rule: recall_rule(mem),
+        reject: true,
+    };
+    let frames = u32::try_from(frames).unwrap_or(u32::MAX);
+    let d = recall::decide(config, frames, candidates);
+    let Some((model, concept)) = d.best.map(|at| models[at]) else {
         return Decision {
             best: None,
             recognized: None,
@@ -146,15 +188,12 @@ pub fn decide(
             margin: 0.0,
         };
     };
-    let score = per_frame(best.log_likelihood, frames);
-    let slack = score - thresholds.of(best.concept);
+    let slack = f64::from(d.score) - f64::from(thresholds.calibration(concept).reject_below);
     Decision {
-        best: Some((best.concept, best.model)),
-        recognized: (slack >= 0.0).then_some(best.concept),
+        best: Some((concept, model)),
+        recognized: d.recognized.map(|_| concept),
         slack,
-        margin: ranked.get(1).map_or(f64::INFINITY, |r| {
-            score - per_frame(r.log_likelihood, frames)
-        }),
+        margin: f64::from(d.margin),
     }
 }
 

@@ -1,7 +1,10 @@
-//! Recall through the device: it recognises every demo on its own (its tables name the concepts), scored
-//! against the demos' concepts as `eval` scores the host's recall. With [`HostRejection`] the host reads
-//! the device's scores against the memory the device was taught and answers "none of the concepts" where
-//! the best concept scores below its threshold (`learner::reject`).
+//! Recall through the device: it recognises every demo on its own (its tables name the concepts, and answer
+//! "none of the concepts" when they carry rejection thresholds), scored against the demos' concepts as
+//! `eval` scores the host's recall. With [`HostRejection`] the host reads the device's scores against the
+//! memory the device was taught and decides by the device's own rule (`learner::reject::decide`): "none of
+//! the concepts" where the best concept scores below its threshold. When the memory rejects itself
+//! ([`Memory::reject`]) the device's table carries those very thresholds, and its own answer is taken,
+//! checked against the host's.
 
 use serde::Serialize;
 
@@ -37,6 +40,20 @@ pub enum RecallError {
         /// Its concept id on the device.
         concept: u16,
     },
+    /// The memory rejects, but the device decided otherwise on its own scores: its table does not carry
+    /// this memory's thresholds.
+    #[error(
+        "demo {id}: the device answered {device:?}, the memory's thresholds {host:?} on the device's own \
+         scores: the device's table does not carry this memory's thresholds (`marionette push` it)"
+    )]
+    Disagrees {
+        /// The demo.
+        id: String,
+        /// The concept id the device recognised.
+        device: Option<u16>,
+        /// The one the memory's thresholds give.
+        host: Option<u16>,
+    },
 }
 
 /// Rejection on the host: the memory the device was taught, and its concepts' thresholds.
@@ -51,7 +68,8 @@ pub struct HostRejection<'a> {
 }
 
 impl<'a> HostRejection<'a> {
-    /// Calibrates `memory`'s thresholds with `config`.
+    /// Calibrates `memory`'s thresholds with `config` (the memory's own [`Memory::reject`] when it rejects:
+    /// the thresholds its tables carry).
     pub fn calibrate(memory: &'a Memory, config: RejectConfig) -> Self {
         HostRejection {
             memory,
@@ -66,13 +84,14 @@ impl<'a> HostRejection<'a> {
 pub struct DemoRecall {
     /// The demo.
     pub id: String,
-    /// The best concept (before rejection): the device's own `best_name`, or with rejection the memory's
-    /// best concept by the device's scores (empty when no model was scored).
+    /// The best concept (before rejection): the device's own `best_name` (empty when the device rejected
+    /// the demo), or with a memory its best concept by the device's scores (empty when no model was
+    /// scored).
     pub best: String,
     /// The concept recognised: `null` when rejected ("none of the concepts").
     pub recognized_as: Option<String>,
-    /// With rejection: the best concept's per-frame score minus the runner-up concept's (`null` with one
-    /// concept or without rejection).
+    /// The best concept's calibrated (per-frame) score minus the runner-up concept's, as the device
+    /// reports it (`null` with one concept).
     pub margin: Option<f64>,
     /// With rejection: the best concept's per-frame score minus its threshold (negative: rejected).
     pub slack: Option<f64>,
@@ -138,8 +157,11 @@ pub fn recall_with(
             None => DemoRecall {
                 id: d.id.clone(),
                 best: r.best_name.to_string(),
-                recognized_as: (!r.best_name.is_empty()).then(|| r.best_name.to_string()),
-                margin: None,
+                recognized_as: r
+                    .recognized
+                    .filter(|_| !r.best_name.is_empty())
+                    .map(|_| r.best_name.to_string()),
+                margin: r.margin.is_finite().then_some(f64::from(r.margin)),
                 slack: None,
             },
             Some(h) => decide_on_host(h, d, &r)?,
@@ -204,6 +226,16 @@ fn decide_on_host(
         scores.push((id, f64::from(s.log_likelihood)));
     }
     let decision = reject::decide(mem, &h.thresholds, &scores, r.frames as usize);
+    // The same decision as the device's when its table carries these thresholds: bit for bit, from the
+    // same f32 scores.
+    let host = decision.recognized.map(|c| c as u16);
+    if mem.reject == Some(h.config) && r.recognized != host {
+        return Err(RecallError::Disagrees {
+            id: d.id.clone(),
+            device: r.recognized,
+            host,
+        });
+    }
     let name = |c| mem.concept(c).map(|c| c.name.clone()).unwrap_or_default();
     Ok(DemoRecall {
         id: d.id.clone(),
