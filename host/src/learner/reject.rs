@@ -265,6 +265,67 @@ mod tests {
     }
 
     #[test]
+    fn a_memory_that_rejects_writes_its_thresholds_into_the_model_table() {
+        use marionette_protocol::message::Capacities;
+        use marionette_protocol::table::ModelTable;
+        let mut rng = ChaCha8Rng::seed_from_u64(7);
+        let mut l = taught(&mut rng);
+        let caps = Capacities {
+            max_models: 64,
+            max_states: 16,
+            max_dim: 4,
+            channels: 8,
+            max_programs: 64,
+            max_model_table: 262_112,
+            max_motor_table: 65_504,
+            max_packet: 1024,
+        };
+        // Without rejection: no flag, every threshold -inf.
+        let plain = crate::tables::model_table_for(&l.memory, &caps).unwrap();
+        let t = ModelTable::parse(&plain.bytes).unwrap();
+        assert!(!t.recall().reject);
+        assert!((0..t.len()).all(|i| t.model(i).unwrap().calibration == Calibration::DEFAULT));
+        l.memory.reject = Some(RejectConfig::default());
+        let th = Thresholds::of_memory(&l.memory);
+        assert_eq!(
+            th,
+            Thresholds::calibrate(&l.memory, &RejectConfig::default())
+        );
+        let built = crate::tables::model_table_for(&l.memory, &caps).unwrap();
+        let t = ModelTable::parse(&built.bytes).unwrap();
+        assert!(t.recall().reject);
+        assert_eq!(t.recall().rule, recall_rule(&l.memory));
+        assert_eq!(t.len(), l.memory.models.len());
+        for i in 0..t.len() {
+            let m = t.model(i).unwrap();
+            let c = m.calibration;
+            assert_eq!((c.norm, c.offset, c.scale), (ScoreNorm::PerFrame, 0.0, 1.0));
+            assert_eq!(c.reject_below, th.of(u32::from(m.concept_id)) as f32);
+            assert!(c.reject_below.is_finite());
+        }
+        // The table's decision is `decide`'s on the same scores.
+        for dx in [3.0, -3.0] {
+            let x = stroke(&mut rng, dx, 0.0, 30);
+            let scores = l.score(&x);
+            let host = decide(&l.memory, &th, &scores, x.len());
+            let candidates = (0..t.len()).map(|i| {
+                let m = t.model(i).unwrap();
+                let ll = scores.iter().find(|s| s.0 == u32::from(m.id)).unwrap().1;
+                Candidate {
+                    model_id: m.id,
+                    kind: m.kind,
+                    concept_id: m.concept_id,
+                    calibration: m.calibration,
+                    log_likelihood: ll as f32,
+                }
+            });
+            let device = recall::decide(t.recall(), 30, candidates);
+            assert_eq!(device.recognized.map(u32::from), host.recognized);
+            assert_eq!(f64::from(device.margin), host.margin);
+        }
+    }
+
+    #[test]
     fn thresholds_follow_the_quantile_and_margins() {
         let mut rng = ChaCha8Rng::seed_from_u64(6);
         let l = taught(&mut rng);

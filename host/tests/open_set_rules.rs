@@ -1,0 +1,411 @@
+//! Rejection rules measured side by side on one learning run per split (host/README.md, Rejection): each
+//! rule's unseen demos rejected at the calibrated thresholds and at its best common shift with at most 5 %
+//! of the taught demos falsely rejected. Ignored (minutes of CPU); run it with
+//! `cargo test --release -p marionette-host --test open_set_rules -- --ignored --nocapture`
+//! (`OPEN_SET_SEEDS=1,4`, `OPEN_SET_FOLDS=1` = folds 0.., `OPEN_SET_K=5`, `OPEN_SET_REPEATS=1` choose the
+//! sub-sample).
+
+use std::collections::BTreeMap;
+
+use marionette_host::data::{self, Demo, FeatureConfig};
+use marionette_host::eval::{folds, open_set, order_seed, protocols};
+use marionette_host::hmm::Sequence;
+use marionette_host::learner::reject::{self, per_frame, RejectConfig, Thresholds};
+use marionette_host::learner::{
+    ConceptId, Learner, LearnerConfig, Memory, ModelId, ModelKind, OracleTeacher,
+};
+
+fn env_list(name: &str, default: &str) -> Vec<u64> {
+    std::env::var(name)
+        .unwrap_or_else(|_| default.into())
+        .split(',')
+        .map(|s| s.trim().parse().unwrap())
+        .collect()
+}
+
+/// Per concept, per kept demo: its models' scores (model, ll, frames).
+type HeldOut = BTreeMap<ConceptId, Vec<Vec<(ModelId, f64, usize)>>>;
+
+/// A test demo: taught or not, its concept, every model's score, its frames.
+type TestDemo = (bool, String, Vec<(ModelId, f64)>, usize);
+
+/// How a log-likelihood over T frames is normalised.
+#[derive(Clone, Copy, Debug)]
+enum Norm {
+    PerFrame,
+    PerSqrtFrame,
+}
+
+impl Norm {
+    fn of(self, ll: f64, t: usize) -> f64 {
+        match self {
+            Norm::PerFrame => ll / t.max(1) as f64,
+            Norm::PerSqrtFrame => ll / (t.max(1) as f64).sqrt(),
+        }
+    }
+}
+
+/// The held-out scores of a memory's concepts: per concept, per kept demo, its models' scores (without the
+/// exemplar made from that demo) as (model, ll, frames).
+fn held_out(mem: &Memory) -> HeldOut {
+    let kinds = mem.ranked_kinds();
+    let mut out = BTreeMap::new();
+    for c in &mem.concepts {
+        let models: Vec<_> = mem
+            .models
+            .iter()
+            .filter(|m| m.concept == c.id && kinds.contains(&m.kind))
+            .collect();
+        let mut rows = Vec::new();
+        for owner in mem.models.iter().filter(|m| m.concept == c.id) {
+            for x in &owner.demos {
+                let row: Vec<_> = models
+                    .iter()
+                    .filter(|m| m.id != owner.id || m.kind == ModelKind::Prototype)
+                    .map(|m| (m.id, m.hmm.log_likelihood(x), x.len()))
+                    .collect();
+                rows.push(row);
+            }
+        }
+        out.insert(c.id, rows);
+    }
+    out
+}
+
+fn quantile(mut v: Vec<f64>, q: f64) -> Option<f64> {
+    if v.is_empty() {
+        return None;
+    }
+    v.sort_by(f64::total_cmp);
+    Some(v[(q * (v.len() - 1) as f64).floor() as usize])
+}
+
+/// A rule's thresholds: per model (a concept's models share one when per concept).
+fn thresholds(
+    mem: &Memory,
+    h: &HeldOut,
+    norm: Norm,
+    per_model: bool,
+    q: f64,
+) -> BTreeMap<ModelId, f64> {
+    let mut out = BTreeMap::new();
+    let base = Thresholds::calibrate(mem, &RejectConfig::default());
+    for (c, rows) in h {
+        let best: Vec<(ModelId, f64)> = rows
+            .iter()
+            .filter_map(|r| {
+                r.iter()
+                    .map(|&(m, ll, t)| (m, norm.of(ll, t)))
+                    .max_by(|a, b| a.1.total_cmp(&b.1))
+            })
+            .collect();
+        // Fewer than two held-out scores: the shipped rule's fallback, in this norm's units when per frame.
+        let concept_t = if best.len() >= 2 {
+            quantile(best.iter().map(|b| b.1).collect(), q)
+        } else {
+            None
+        };
+        for m in mem.models.iter().filter(|m| m.concept == *c) {
+            let own: Vec<f64> = best.iter().filter(|b| b.0 == m.id).map(|b| b.1).collect();
+            let t = if per_model && own.len() >= 5 {
+                quantile(own, q)
+            } else {
+                concept_t
+            };
+            let t = t.unwrap_or_else(|| match norm {
+                Norm::PerFrame => base.of(*c) + 0.25,
+                Norm::PerSqrtFrame => f64::NEG_INFINITY,
+            });
+            out.insert(m.id, t);
+        }
+    }
+    out
+}
+
+/// Thresholds that spend a false-rejection budget where it buys the most: every taught concept in turn
+/// plays an unseen one (its kept demos, scored by the other concepts' models, land on the concept that wins
+/// them), and each concept's threshold rises from its lowest held-out score, one held-out score at a time,
+/// greedily where the most simulated unseen demos are rejected per taught demo given up, until `budget` of
+/// the held-out scores are below their thresholds.
+fn spent_thresholds(mem: &Memory, h: &HeldOut, budget: f64) -> BTreeMap<ModelId, f64> {
+    let kinds = mem.ranked_kinds();
+    let ranked: Vec<_> = mem
+        .models
+        .iter()
+        .filter(|m| kinds.contains(&m.kind))
+        .collect();
+    let mut negatives: BTreeMap<ConceptId, Vec<f64>> = BTreeMap::new();
+    for owner in &mem.models {
+        for x in &owner.demos {
+            let best = ranked
+                .iter()
+                .filter(|m| m.concept != owner.concept)
+                .map(|m| (m.concept, per_frame(m.hmm.log_likelihood(x), x.len())))
+                .max_by(|a, b| a.1.total_cmp(&b.1));
+            if let Some((c, s)) = best {
+                negatives.entry(c).or_default().push(s);
+            }
+        }
+    }
+    // Per concept: its held-out best scores, sorted; the threshold sits just above `at` of them.
+    let mut pos: BTreeMap<ConceptId, Vec<f64>> = BTreeMap::new();
+    for (c, rows) in h {
+        let mut v: Vec<f64> = rows
+            .iter()
+            .filter_map(|r| {
+                r.iter()
+                    .map(|&(_, ll, t)| per_frame(ll, t))
+                    .max_by(f64::total_cmp)
+            })
+            .collect();
+        v.sort_by(f64::total_cmp);
+        pos.insert(*c, v);
+    }
+    let total: usize = pos.values().map(Vec::len).sum();
+    let mut at: BTreeMap<ConceptId, usize> = pos.keys().map(|c| (*c, 0)).collect();
+    let level = |c: &ConceptId, k: usize| -> f64 {
+        let v = &pos[c];
+        if k == 0 {
+            v.first().map_or(f64::NEG_INFINITY, |s| s - 0.25)
+        } else {
+            // Just above the k-th lowest held-out score.
+            v[k - 1] + 1e-9
+        }
+    };
+    let rejected = |c: &ConceptId, t: f64| {
+        negatives
+            .get(c)
+            .map_or(0, |n| n.iter().filter(|&&s| s < t).count())
+    };
+    let mut spent = 0;
+    while (spent as f64) < budget * total as f64 {
+        let mut best: Option<(f64, ConceptId, usize)> = None;
+        for (c, v) in &pos {
+            let k0 = at[c];
+            let now = rejected(c, level(c, k0));
+            for k in k0 + 1..=v.len().min(k0 + 8) {
+                let gain = (rejected(c, level(c, k)) - now) as f64 / (k - k0) as f64;
+                if best.is_none_or(|b| gain > b.0) {
+                    best = Some((gain, *c, k));
+                }
+            }
+        }
+        let Some((gain, c, k)) = best else { break };
+        if gain <= 0.0 {
+            break;
+        }
+        spent += k - at[&c];
+        at.insert(c, k);
+    }
+    let base = Thresholds::calibrate(mem, &RejectConfig::default());
+    mem.models
+        .iter()
+        .map(|m| {
+            let t = if pos.get(&m.concept).is_some_and(|v| v.len() >= 2) {
+                level(&m.concept, at[&m.concept])
+            } else {
+                base.of(m.concept)
+            };
+            (m.id, t)
+        })
+        .collect()
+}
+
+/// One test demo's standing under a rule: taught, best concept right, slack, margin (per frame).
+type Row = (bool, bool, f64, f64);
+
+fn rows_of(mem: &Memory, th: &BTreeMap<ModelId, f64>, norm: Norm, tests: &[TestDemo]) -> Vec<Row> {
+    let none = Thresholds::default();
+    tests
+        .iter()
+        .map(|(taught, concept, scores, t)| {
+            let d = reject::decide(mem, &none, scores, *t);
+            let Some((c, m)) = d.best else {
+                return (*taught, false, f64::NEG_INFINITY, 0.0);
+            };
+            let ll = scores.iter().find(|s| s.0 == m).unwrap().1;
+            let right = mem.concept(c).unwrap().name == *concept;
+            (*taught, right, norm.of(ll, *t) - th[&m], d.margin)
+        })
+        .collect()
+}
+
+/// (unseen rejected, taught rejected) at shift 0, and the best shift's with <= 5 % taught rejected.
+fn figures(rows: &[Row], margin_below: f64) -> (f64, f64, f64, f64) {
+    let samples: Vec<open_set::Sample> = rows
+        .iter()
+        .map(|&(taught, correct, slack, margin)| open_set::Sample {
+            taught,
+            correct,
+            // A margin below `margin_below` rejects at every shift.
+            slack: if margin < margin_below {
+                f64::NEG_INFINITY
+            } else {
+                slack
+            },
+        })
+        .collect();
+    let at0 = open_set::at_shift(&samples, 0.0);
+    let best = open_set::trade_off(&samples, 400)
+        .into_iter()
+        .filter(|t| t.taught_rejected <= 0.05)
+        .map(|t| (t.unseen_rejected, t.taught_rejected))
+        .max_by(|a, b| a.0.total_cmp(&b.0))
+        .unwrap_or((0.0, 0.0));
+    (at0.unseen_rejected, at0.taught_rejected, best.0, best.1)
+}
+
+struct Split {
+    mem: Memory,
+    tests: Vec<TestDemo>,
+}
+
+fn learn(train: &[&Demo], test: &[&Demo], unseen: &[String], seed: u64) -> Split {
+    let feats = FeatureConfig::default();
+    let mut l = Learner::new(LearnerConfig::default(), seed);
+    let mut teacher = OracleTeacher::new();
+    for d in train.iter().filter(|d| !unseen.contains(&d.concept)) {
+        teacher.present(&d.concept);
+        l.observe(&feats.extract(d), &mut teacher).unwrap();
+    }
+    let tests = test
+        .iter()
+        .map(|d| {
+            let x: Sequence = feats.extract(d);
+            (
+                !unseen.contains(&d.concept),
+                d.concept.clone(),
+                l.score(&x),
+                x.len(),
+            )
+        })
+        .collect();
+    Split {
+        mem: l.memory,
+        tests,
+    }
+}
+
+#[test]
+#[ignore = "minutes of CPU: a measurement, see host/README.md"]
+fn rejection_rules_side_by_side() {
+    let path =
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../data/dollar1/classes.jsonl");
+    let demos = data::load(&path).unwrap();
+    let seeds = env_list("OPEN_SET_SEEDS", "1,4");
+    let n_folds = env_list("OPEN_SET_FOLDS", "1")[0] as usize;
+    let k = env_list("OPEN_SET_K", "5")[0] as usize;
+    let repeats = env_list("OPEN_SET_REPEATS", "1")[0];
+    let mut splits: BTreeMap<&str, Vec<Split>> = BTreeMap::new();
+    for &seed in &seeds {
+        let unseen = open_set::draw_unseen(&demos, 4, seed).unwrap();
+        for fold in 0..n_folds {
+            let (train, test) = folds::split(&demos, 5, fold, seed, order_seed(seed, fold, 0));
+            let train: Vec<&Demo> = train.iter().collect();
+            let test: Vec<&Demo> = test.iter().collect();
+            splits.entry("5-fold").or_default().push(learn(
+                &train,
+                &test,
+                &unseen,
+                order_seed(seed, fold, 0) ^ 0x5EED,
+            ));
+        }
+        for (g, group) in protocols::groups(&demos, false).unwrap() {
+            for r in 0..repeats {
+                let s = seed ^ (r << 32) ^ g.len() as u64;
+                let (train, test) = protocols::user_dependent_split(&group, k, s);
+                splits.entry("user-dependent").or_default().push(learn(
+                    &train,
+                    &test,
+                    &unseen,
+                    s ^ 0x5EED,
+                ));
+            }
+        }
+    }
+    for (protocol, splits) in &splits {
+        let held: Vec<_> = splits.iter().map(|s| held_out(&s.mem)).collect();
+        let rule = |name: &str, norm: Norm, per_model: bool, q: f64, margin_below: f64| {
+            let mut rows = Vec::new();
+            for (s, h) in splits.iter().zip(&held) {
+                let th = thresholds(&s.mem, h, norm, per_model, q);
+                rows.extend(rows_of(&s.mem, &th, norm, &s.tests));
+            }
+            let (u0, t0, u5, t5) = figures(&rows, margin_below);
+            println!(
+                "{protocol} | {name} | q {q} | {:.1} % / {:.1} % at the quantile | {:.1} % at {:.1} % taught rejected",
+                100.0 * u0,
+                100.0 * t0,
+                100.0 * u5,
+                100.0 * t5
+            );
+        };
+        // The shipped rule first (its margin 0.25 is a shift here).
+        rule(
+            "per concept, ll/T",
+            Norm::PerFrame,
+            false,
+            0.1,
+            f64::NEG_INFINITY,
+        );
+        rule(
+            "per concept, ll/T",
+            Norm::PerFrame,
+            false,
+            0.05,
+            f64::NEG_INFINITY,
+        );
+        rule(
+            "per concept, ll/T",
+            Norm::PerFrame,
+            false,
+            0.0,
+            f64::NEG_INFINITY,
+        );
+        rule(
+            "per concept, ll/sqrt(T)",
+            Norm::PerSqrtFrame,
+            false,
+            0.1,
+            f64::NEG_INFINITY,
+        );
+        rule(
+            "per model (demos it wins), ll/T",
+            Norm::PerFrame,
+            true,
+            0.1,
+            f64::NEG_INFINITY,
+        );
+        rule(
+            "per model (demos it wins), ll/sqrt(T)",
+            Norm::PerSqrtFrame,
+            true,
+            0.1,
+            f64::NEG_INFINITY,
+        );
+        for budget in [0.03, 0.05, 0.1] {
+            let mut rows = Vec::new();
+            for (s, h) in splits.iter().zip(&held) {
+                let th = spent_thresholds(&s.mem, h, budget);
+                rows.extend(rows_of(&s.mem, &th, Norm::PerFrame, &s.tests));
+            }
+            let (u0, t0, u5, t5) = figures(&rows, f64::NEG_INFINITY);
+            println!(
+                "{protocol} | per concept, ll/T, budget {budget} spent on simulated unseen concepts | {:.1} % / {:.1} % as calibrated | {:.1} % at {:.1} % taught rejected",
+                100.0 * u0,
+                100.0 * t0,
+                100.0 * u5,
+                100.0 * t5
+            );
+        }
+        for mb in [0.05, 0.1, 0.2] {
+            rule(
+                &format!("per concept, ll/T, and margin over the runner-up < {mb} rejects"),
+                Norm::PerFrame,
+                false,
+                0.1,
+                mb,
+            );
+        }
+    }
+}
