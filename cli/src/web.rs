@@ -9,7 +9,7 @@ use clap::Args;
 use crate::learn::LearnArgs;
 use crate::session::LinkArgs;
 use marionette_host::teach::{open_memory, DeviceRobot, Recording, Start, TeachConfig, LIVE};
-use marionette_web::{WebConfig, WorkerConfig, DEFAULT_ADDR};
+use marionette_web::{Outbox, PageWatch, WebConfig, WorkerConfig, DEFAULT_ADDR};
 
 /// `marionette web`.
 #[derive(Args)]
@@ -38,6 +38,10 @@ pub struct WebArgs {
     /// hil-sim's camera socket: every new concept gets a motor program by babbling (Figure 3, line 27).
     #[arg(long)]
     camera: Option<PathBuf>,
+    /// How many times faster than real time the device's clock runs (`hil-sim --speed`; 1 for a board):
+    /// performances and babbling wait that much less.
+    #[arg(long, default_value_t = 1.0)]
+    speed: f64,
     /// The device reports its guess every this many frames while a stroke is drawn (0: never).
     #[arg(long, default_value_t = 4)]
     report_every: u16,
@@ -52,6 +56,11 @@ pub fn run_web(a: &WebArgs) -> Result<()> {
         "--subject must be a name on one line, got {:?}",
         a.subject
     );
+    anyhow::ensure!(
+        (1.0..=64.0).contains(&a.speed),
+        "--speed {} must be from 1 to 64 (hil-sim's range)",
+        a.speed
+    );
     let (learner, features) = a.learn.configs()?;
     // The memory, its journal and the recording are updated in place: never one another, never through
     // a symbolic link, never a device node.
@@ -64,6 +73,9 @@ pub fn run_web(a: &WebArgs) -> Result<()> {
     let memory = open_memory(&a.memory, &learner, a.seed)?;
     let recording = a.record.as_deref().map(Recording::open).transpose()?;
     let mut robot = DeviceRobot::new(a.link.connect()?);
+    robot.speed = a.speed;
+    let outbox = Outbox::new();
+    robot.watch = Some(std::sync::Arc::new(PageWatch::new(outbox.clone())));
     if let Some(c) = &a.camera {
         robot.camera = Some(marionette_host::motor::camera::CameraClient::connect(
             &c.to_string_lossy(),
@@ -80,6 +92,7 @@ pub fn run_web(a: &WebArgs) -> Result<()> {
             report_every: a.report_every,
             started,
         },
+        camera: a.camera.is_some(),
     };
     let teach = TeachConfig {
         data_name: LIVE.to_string(),
@@ -92,7 +105,7 @@ pub fn run_web(a: &WebArgs) -> Result<()> {
         },
         verbose: true,
     };
-    marionette_web::serve(&cfg, teach, memory, robot, recording, |url| {
+    marionette_web::serve(&cfg, teach, memory, robot, recording, outbox, |url| {
         println!("marionette web: open {url} (Ctrl-C stops; --resume goes on)");
     })?;
     Ok(())

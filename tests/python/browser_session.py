@@ -21,7 +21,9 @@ however the driver ends (and dies with it if the driver is killed).
 
 It writes --out, a JSON object: per demonstration the early guesses seen while it was drawn, the settled
 fraction, the time from pen-up to the first question (ms); the Host/Origin checks' answers; and takes a
-screenshot (--screenshot) at demonstration --screenshot-at.
+screenshot (--screenshot) at demonstration --screenshot-at. With --camera the server babbles for new concepts
+and performs through hil-sim's plant: per demonstration the report keeps each performance's camera frames
+as the page got them and every babbling progress message.
 """
 
 import argparse
@@ -77,6 +79,8 @@ def start_server(args, resume):
     ]
     if args.record:
         cmd += ["--record", args.record]
+    if args.camera:
+        cmd += ["--camera", args.camera, "--speed", str(args.speed)]
     if resume:
         cmd.append("--resume")
     with open(args.server_log, "ab") as log:
@@ -267,7 +271,7 @@ async def teach_one(args, page, tab, server, i, demo, report, plan):
     page.seen = await tab.evaluate("window.marionetteMessages.length")
     await page.draw(events_of(demo["points"], rate))
     entry = {"id": demo["id"], "rate": rate, "early": [], "answers": [], "settled": None,
-             "pen_up_to_question_ms": None}
+             "pen_up_to_question_ms": None, "guesses": [], "performances": [], "babbling": []}
     # At --kill-at: "armed" until the first question, "after" once a No to it is journaled (the next
     # question came), then the kill; "resumed" after it.
     armed = 0 <= args.kill_at <= i and plan["arm"] is not None
@@ -276,9 +280,21 @@ async def teach_one(args, page, tab, server, i, demo, report, plan):
         for m in await page.messages(f"demonstration {i} ({demo['concept']}) after {entry['answers']}"):
             if m["type"] == "early":
                 entry["early"].append([m["frames"], m["name"], m.get("margin")])
+            elif m["type"] == "performing":
+                if m["start"] or not entry["performances"]:
+                    entry["performances"].append({"concept": m["concept"], "frames": []})
+                entry["performances"][-1]["frames"] += m["frames"]
+            elif m["type"] == "babbling":
+                entry["babbling"].append({k: m[k] for k in (
+                    "concept", "goals_done", "goals", "reached", "practised", "practice_rounds",
+                    "robot_seconds", "done", "elapsed_s", "left_s")})
             elif m["type"] == "stroke" and kill != "resumed":
                 entry["settled"] = m["settled"]
+                # What the page shows under the stroke: the last early guess, its margin, the settle.
+                entry["early_text"] = await tab.evaluate("document.getElementById('early').textContent")
             elif m["type"] in ("guess", "ask_name"):
+                if m["type"] == "guess":
+                    entry["guesses"].append({"name": m["name"], "performed": m["performed"]})
                 if kill == "resumed":
                     # The resumed session asks about this same demonstration, where it stopped.
                     if m["demo"] != i:
@@ -350,6 +366,8 @@ def main():
     a.add_argument("--kill-at", type=int, default=-1)
     a.add_argument("--screenshot")
     a.add_argument("--screenshot-at", type=int, default=-1)
+    a.add_argument("--camera", help="hil-sim's camera socket (the server babbles and performs with it)")
+    a.add_argument("--speed", type=float, default=1.0, help="hil-sim's --speed (with --camera)")
     a.add_argument("--chromium", default="/usr/bin/chromium")
     a.add_argument("--wait-s", type=float, default=60.0,
                    help="longest wait for the page to hear from the server (s)")

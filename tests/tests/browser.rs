@@ -15,6 +15,8 @@ const DEMOS: usize = 40;
 const SEED: u64 = 1;
 /// The demonstration during which the server is killed and resumed.
 const KILL_AT: usize = 20;
+/// hil-sim's speed-up with the plant and camera (as `marionette demo` runs it).
+const SPEED: &str = "8";
 
 /// 40 demonstrations of the bundled sample, every fifth, in an order that mixes concepts and subjects.
 fn shown() -> Vec<Demo> {
@@ -135,6 +137,32 @@ fn a_person_at_the_page_teaches_what_teach_of_the_recording_teaches() {
             "no early guess while demonstration {i} was drawn: {e}"
         );
     }
+    // Once the memory holds two concepts, the device's early guesses carry their margin (the leader's lead
+    // over the best model of any other concept, never negative), and the page shows it under the stroke.
+    let later: Vec<&serde_json::Value> = entries
+        .iter()
+        .skip(10)
+        .flat_map(|e| e["early"].as_array().unwrap())
+        .collect();
+    let margins: Vec<f64> = later.iter().filter_map(|g| g[2].as_f64()).collect();
+    assert!(
+        margins.len() * 2 >= later.len() && margins.iter().all(|m| *m >= 0.0),
+        "{} of {} early guesses with a margin: {margins:?}",
+        margins.len(),
+        later.len()
+    );
+    let shown_margin = entries
+        .iter()
+        .filter(|e| {
+            e["early_text"]
+                .as_str()
+                .is_some_and(|t| t.contains("ahead by"))
+        })
+        .count();
+    assert!(
+        shown_margin >= DEMOS / 2,
+        "the page showed a margin under only {shown_margin} strokes"
+    );
     // The server was killed while demonstration KILL_AT was being taught, and the resumed one asked about
     // it again; and (unless that kill already came after a No) once more after a journaled No, which the
     // resumed session replays.
@@ -219,6 +247,167 @@ fn a_person_at_the_page_teaches_what_teach_of_the_recording_teaches() {
         killed["killed_after"],
         killed["resumed_question"]
     );
+}
+
+/// With hil-sim's plant and camera: a tick (new: named, babbled for), a tick again (guessed, performed),
+/// a circle (the tick guessed and performed, No, new: babbled for). The page must get babbling's progress
+/// for each new concept, up to every goal done, and the camera's frames of the hand while the tick is
+/// performed, the hand moving.
+#[test]
+fn the_page_shows_babbling_and_the_hand_as_the_camera_sees_it() {
+    require_browser();
+    let started = Instant::now();
+    let dir = tempfile::tempdir().unwrap();
+    let camera = dir.path().join("camera");
+    let sim = start_owned(&[
+        std::ffi::OsStr::new("--camera"),
+        camera.as_os_str(),
+        std::ffi::OsStr::new("--speed"),
+        std::ffi::OsStr::new(SPEED),
+    ]);
+    let all = jsonl::load(&relational()).unwrap();
+    let of = |c: &str, k: usize| {
+        all.iter()
+            .filter(|d| d.concept == c)
+            .nth(k)
+            .unwrap()
+            .clone()
+    };
+    let demos = vec![of("tick", 0), of("tick", 5), of("circle", 0)];
+    let shown_path = dir.path().join("shown.jsonl");
+    jsonl::save(&shown_path, &demos).unwrap();
+    let (memory, report, log) = (
+        dir.path().join("web.json"),
+        dir.path().join("report.json"),
+        dir.path().join("server.log"),
+    );
+    let mut driver = Command::new(python());
+    driver
+        .arg(repo_root().join("tests/python/browser_session.py"))
+        .arg("--marionette")
+        .arg(sim.marionette().get_program())
+        .arg("--port")
+        .arg(sim.serial())
+        .arg("--memory")
+        .arg(&memory)
+        .arg("--demos")
+        .arg(&shown_path)
+        .arg("--out")
+        .arg(&report)
+        .arg("--server-log")
+        .arg(&log)
+        .arg("--camera")
+        .arg(&camera)
+        .args(["--speed", SPEED, "--seed", &SEED.to_string()])
+        // Babbling a concept takes a minute or so of the device's time; the page hears of each goal.
+        .args(["--wait-s", "120"])
+        .env("MARIONETTE_KEY", &sim.key);
+    let out = run_bounded(driver, Duration::from_secs(900));
+    let server_log = std::fs::read_to_string(&log).unwrap_or_default();
+    assert!(
+        out.status.success(),
+        "the browser session failed ({}):\n{}\n{}\nserver:\n{server_log}",
+        out.status,
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&report).unwrap()).unwrap();
+    let entries = report["demos"].as_array().unwrap();
+    assert_eq!(entries.len(), demos.len());
+
+    // Babbling for each new concept, step by step to its end, the time left said once it is known.
+    for i in [0, 2] {
+        let b = entries[i]["babbling"].as_array().unwrap();
+        let last = b
+            .last()
+            .unwrap_or_else(|| panic!("no babbling shown for demo {i}: {}", entries[i]));
+        assert_eq!(last["done"], true, "demo {i}: {last}");
+        let goals = last["goals"].as_u64().unwrap();
+        assert!(goals > 0 && last["goals_done"] == goals, "demo {i}: {last}");
+        assert!(
+            last["reached"].as_u64().unwrap() <= goals
+                && last["robot_seconds"].as_f64().unwrap() > 0.0,
+            "demo {i}: {last}"
+        );
+        let done: Vec<u64> = b
+            .iter()
+            .map(|m| m["goals_done"].as_u64().unwrap())
+            .collect();
+        assert!(done.windows(2).all(|w| w[0] <= w[1]), "demo {i}: {done:?}");
+        assert!(
+            b.len() as u64 > goals,
+            "demo {i}: a message per goal: {} for {goals}",
+            b.len()
+        );
+        assert!(
+            b.iter()
+                .any(|m| m["left_s"].as_f64().is_some_and(|s| s > 0.0)),
+            "demo {i}: never a time left"
+        );
+    }
+    assert!(
+        entries[1]["babbling"].as_array().unwrap().is_empty(),
+        "{}",
+        entries[1]
+    );
+
+    // The tick's program played for demo 1 (and as the first guess for the circle): the page got the
+    // hand's camera frames while it played, and the hand moved.
+    for i in [1, 2] {
+        let e = &entries[i];
+        assert_eq!(e["guesses"][0]["name"], "tick", "{e}");
+        assert_eq!(e["guesses"][0]["performed"], true, "{e}");
+        let p = &e["performances"][0];
+        let frames = p["frames"].as_array().unwrap();
+        let xy: Vec<[f64; 2]> = frames
+            .iter()
+            .map(|f| [f[1].as_f64().unwrap(), f[2].as_f64().unwrap()])
+            .collect();
+        let spread = |k: usize| {
+            let (lo, hi) = xy.iter().fold((f64::MAX, f64::MIN), |(lo, hi), p| {
+                (lo.min(p[k]), hi.max(p[k]))
+            });
+            hi - lo
+        };
+        assert!(
+            xy.len() >= 10,
+            "demo {i}: {} camera frames during the performance",
+            xy.len()
+        );
+        assert!(
+            spread(0).max(spread(1)) >= 5.0,
+            "demo {i}: the hand did not move: {xy:?}"
+        );
+        let t: Vec<f64> = frames.iter().map(|f| f[0].as_f64().unwrap()).collect();
+        assert!(
+            t.windows(2).all(|w| w[0] <= w[1]),
+            "demo {i}: frames out of order"
+        );
+    }
+    assert_eq!(entries[2]["learned"], "circle");
+    eprintln!(
+        "browser session with the camera: {} demonstrations in {:.0} s; babbling: {}; performances: {} and {} camera frames over {:.1} and {:.1} s of the camera's clock",
+        demos.len(),
+        started.elapsed().as_secs_f64(),
+        [0, 2]
+            .map(|i| {
+                let l = entries[i]["babbling"].as_array().unwrap().last().unwrap().clone();
+                format!("{} of {} goals in {:.0} s robot time, {:.0} s wall", l["reached"], l["goals"], l["robot_seconds"].as_f64().unwrap(), l["elapsed_s"].as_f64().unwrap())
+            })
+            .join("; "),
+        entries[1]["performances"][0]["frames"].as_array().unwrap().len(),
+        entries[2]["performances"][0]["frames"].as_array().unwrap().len(),
+        span(&entries[1]),
+        span(&entries[2]),
+    );
+}
+
+/// Seconds of the camera's clock the first performance's frames span.
+fn span(e: &serde_json::Value) -> f64 {
+    let f = e["performances"][0]["frames"].as_array().unwrap();
+    let t = |i: usize| f[i][0].as_f64().unwrap();
+    (t(f.len() - 1) - t(0)) / 1000.0
 }
 
 /// Runs `c`; after `limit` asks it to stop (SIGTERM: the driver then stops its server and browser) and

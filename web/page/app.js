@@ -16,6 +16,9 @@ let stroke = null; // { id, raw: [[x, y]] } while the pen is down
 let pending = []; // events not sent yet
 let flushTimer = null;
 let lastStroke = []; // the last stroke as the learner saw it (data pixels)
+const names = new Map(); // concept id -> name (the memory panel's, and names typed for new concepts)
+let askedName = null; // the new concept whose name was asked
+let camera = { concept: null, frames: [] }; // the performance the camera shows
 
 // --- the connection -------------------------------------------------------------------------------------
 
@@ -199,6 +202,40 @@ function perform(path) {
   frame(start);
 }
 
+// --- the camera's view of the hand ---------------------------------------------------------------------------
+
+// The hand's track of the current performance as the camera sees it (image pixels, y down), fitted into the
+// view with the same scale on both axes, the hand where the newest frame saw it.
+function drawCamera() {
+  const [ctx, w, h] = sizeCanvas($("camera"));
+  ctx.clearRect(0, 0, w, h);
+  const f = camera.frames;
+  ctx.fillStyle = "#9aa7b8";
+  ctx.font = "11px system-ui";
+  const label = camera.concept == null ? "" : names.get(camera.concept) || `concept ${camera.concept}`;
+  if (label) ctx.fillText(`performing “${label}” · ${f.length} frames`, 6, 14);
+  if (!f.length) return;
+  const path = f.map((p) => [p[1], p[2]]);
+  const hand = drawPath(ctx, path, w, h, path.length, "#7fc4ff", 2.5);
+  ctx.fillStyle = "#ff7a5c";
+  ctx.beginPath();
+  ctx.arc(hand[0], hand[1], 6, 0, 2 * Math.PI);
+  ctx.fill();
+}
+
+function showBabbling(m) {
+  $("babble").hidden = false;
+  const name = names.get(m.concept) || `concept ${m.concept}`;
+  const steps = m.goals + m.practice_rounds;
+  $("babblebar").value = m.done ? 1 : steps && m.goals ? (m.goals_done + m.practised) / steps : 0;
+  const left = m.left_s == null ? "" : ` · about ${Math.round(m.left_s)} s left`;
+  $("babbletext").textContent = m.done
+    ? `Babbling for “${name}” is done: ${m.reached} of ${m.goals} goals reached in ${m.robot_seconds.toFixed(0)} s of robot time; it can perform it now.`
+    : m.goals
+      ? `Babbling for “${name}”: ${m.reached} of ${m.goals} goals reached (${m.goals_done} tried), practice ${m.practised} of ${m.practice_rounds}, ${m.robot_seconds.toFixed(0)} s of robot time${left}.`
+      : `Babbling for “${name}”: the robot starts to learn how to move its hand along it…`;
+}
+
 // --- the memory panel ----------------------------------------------------------------------------------------
 
 function thumbnail(path, cls) {
@@ -217,6 +254,7 @@ function showMemory(m) {
   $("counts").textContent =
     `${m.concepts.length} concepts · WM ${wmLtm[0]} · LTM ${wmLtm[1]} · ` +
     `${m.demos_seen} demonstrations learned · ${m.punishments} punishments this session`;
+  for (const c of m.concepts) names.set(c.id, c.name);
   const box = $("concepts");
   box.replaceChildren();
   for (const c of m.concepts) {
@@ -281,6 +319,7 @@ function handle(m) {
     case "hello":
       hello = m;
       $("link").textContent = `device ${m.link} · memory ${m.memory}` + (m.record ? ` · recording ${m.record}` : "");
+      $("cameraview").hidden = !m.camera;
       drawArea();
       break;
     case "state":
@@ -307,7 +346,16 @@ function handle(m) {
       $("guess").textContent = `The robot guesses “${m.name}”` + (m.performed ? " and performs it." : ".");
       perform(m.path);
       break;
+    case "performing":
+      if (m.start || camera.concept !== m.concept) camera = { concept: m.concept, frames: [] };
+      camera.frames.push(...m.frames);
+      drawCamera();
+      break;
+    case "babbling":
+      showBabbling(m);
+      break;
     case "ask_name":
+      askedName = m.concept;
       $("guess").textContent = "The robot does not know this sign yet.";
       $("name").value = "";
       break;
@@ -351,6 +399,7 @@ $("no").addEventListener("click", () => answer(false));
 $("nameform").addEventListener("submit", (e) => {
   e.preventDefault();
   if (state.phase !== "name") return;
+  if (askedName != null) names.set(askedName, $("name").value.trim());
   send({ type: "name", name: $("name").value });
 });
 $("undo").addEventListener("click", () => send({ type: "undo" }));

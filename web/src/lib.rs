@@ -10,7 +10,8 @@
 //!   recalls it, and asks the page every question of Figure 3.
 //! - `server`: the routes, the page's files and the WebSocket; `guard`: the Host / Origin / token checks.
 //! - `messages`: the JSON messages of the WebSocket; `outbox`: to every open page, and the present for a
-//!   page opened later; `view`: the memory panel.
+//!   page opened later; `view`: the memory panel; `watch`: the camera's view of a performance and
+//!   babbling's progress, as the device robot reports them.
 //! - `page/`: `index.html`, `app.js`, `style.css` (no build step, nothing fetched at run time).
 
 pub mod guard;
@@ -19,6 +20,7 @@ mod outbox;
 mod server;
 pub mod stroke;
 pub mod view;
+pub mod watch;
 pub mod worker;
 
 use std::net::{SocketAddr, TcpListener};
@@ -29,6 +31,7 @@ use marionette_host::teach::{Recording, Robot, Session, SessionError, Source, Te
 
 pub use guard::Guard;
 pub use outbox::Outbox;
+pub use watch::PageWatch;
 pub use worker::WorkerConfig;
 
 /// The default address: loopback only.
@@ -69,17 +72,22 @@ pub struct WebConfig {
     pub link: String,
     /// The session's thread.
     pub worker: WorkerConfig,
+    /// Whether a camera watches the hand (`--camera`).
+    pub camera: bool,
 }
 
 /// Listens on `cfg.listen`, calls `ready` with the page's URL (with its token beyond loopback: print it
 /// once), and runs a live teach session of `robot` on `memory` through the page until Ctrl-C (`Ok`) or
-/// until a step of the session fails.
+/// until a step of the session fails. Everything goes to the pages through `outbox` (give the robot a
+/// [`PageWatch`] of it to show its body).
+#[allow(clippy::too_many_arguments)]
 pub fn serve<R: Robot + Send + 'static>(
     cfg: &WebConfig,
     teach: TeachConfig,
     memory: Memory,
     robot: R,
     recording: Option<Recording>,
+    outbox: Outbox,
     ready: impl FnOnce(&str),
 ) -> Result<(), WebError> {
     let listener = TcpListener::bind(cfg.listen).map_err(|source| WebError::Listen {
@@ -97,7 +105,6 @@ pub fn serve<R: Robot + Send + 'static>(
         Some(t) => format!("http://{addr}/?token={t}"),
         None => format!("http://{addr}/"),
     };
-    let outbox = Outbox::new();
     outbox.send(messages::ToPage::Hello {
         area: stroke::AREA,
         step_ms: stroke::STEP_MS,
@@ -105,6 +112,7 @@ pub fn serve<R: Robot + Send + 'static>(
         link: cfg.link.clone(),
         memory: teach.memory_path.display().to_string(),
         record: recording.as_ref().map(|r| r.path().display().to_string()),
+        camera: cfg.camera,
     });
     let (inbox_tx, inbox) = mpsc::channel();
     let (done_tx, done) = tokio::sync::oneshot::channel::<()>();

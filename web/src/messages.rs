@@ -2,6 +2,8 @@
 
 use serde::{Deserialize, Serialize};
 
+use marionette_host::teach::BabbleProgress;
+
 use crate::view::MemoryView;
 
 /// From the page.
@@ -69,6 +71,9 @@ pub enum ToPage {
         memory: String,
         /// The recording, when there is one.
         record: Option<String>,
+        /// Whether a camera watches the hand (`--camera`): performances are shown as it sees them, and
+        /// new concepts are babbled for.
+        camera: bool,
     },
     /// What the page may do now.
     State {
@@ -112,6 +117,27 @@ pub enum ToPage {
         path: Vec<[f32; 2]>,
         /// Whether the device played the concept's motor program.
         performed: bool,
+    },
+    /// The device plays a concept's motor program: the camera's view of the hand, live, a few times a
+    /// second.
+    Performing {
+        /// The concept performed.
+        concept: u32,
+        /// The performance starts (the frames of earlier ones are over).
+        start: bool,
+        /// Camera frames since the last message: `[t_ms, x, y]`, the camera's clock and image pixels
+        /// (x right, y down).
+        frames: Vec<[f64; 3]>,
+    },
+    /// Babbling for a new concept (Figure 3, line 27) got a step further.
+    Babbling {
+        /// Goals reached, practice performances played, robot time.
+        #[serde(flatten)]
+        progress: BabbleProgress,
+        /// Wall time since babbling for this concept began (s).
+        elapsed_s: f64,
+        /// Wall time left, estimated from the pace so far (s); unknown at the start.
+        left_s: Option<f64>,
     },
     /// The robot made a new concept of the demonstration: name it.
     AskName {

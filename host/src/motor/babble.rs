@@ -310,6 +310,11 @@ pub fn babble(
         report.reached += usize::from(error <= cfg.tolerance_px);
         report.goal_errors.push(error);
         report.kept.push(Pair { xy: here, pose });
+        body.babbled(super::BabbleStep::Goal {
+            done: i + 1,
+            goals: goals.len(),
+            reached: report.reached,
+        });
     }
     Ok(report)
 }

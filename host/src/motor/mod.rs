@@ -90,6 +90,33 @@ pub trait Body {
         rate_hz: u16,
         tail_ms: f64,
     ) -> Result<Vec<Frame>, MotorError>;
+
+    /// Babbling got one step further (for a progress view; nothing by default).
+    fn babbled(&mut self, step: BabbleStep) {
+        let _ = step;
+    }
+}
+
+/// A step of babbling for one concept, as [`Body::babbled`] hears of it.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum BabbleStep {
+    /// Babbling is done with `done` of its `goals` on the concept's path (reached or given up), `reached`
+    /// of them within tolerance.
+    Goal {
+        /// Goals done.
+        done: usize,
+        /// Goals in all.
+        goals: usize,
+        /// Goals reached.
+        reached: usize,
+    },
+    /// `done` of the program's `rounds` practice performances are played.
+    Practice {
+        /// Performances played.
+        done: usize,
+        /// Performances in all.
+        rounds: usize,
+    },
 }
 
 /// A concept's motor program: what the device plays to perform it, and the frame it was planned in.

@@ -305,6 +305,10 @@ pub fn learn_program(
     for round in 0..=cfg.rehearsals {
         let p = perform_path(body, &program, &path)?;
         report.rehearsal_seconds += program.duration().as_secs_f64() + 0.4;
+        body.babbled(super::BabbleStep::Practice {
+            done: round + 1,
+            rounds: cfg.rehearsals + 1,
+        });
         if best.as_ref().is_none_or(|b| p.rms_error_fraction < b.0) {
             best = Some((p.rms_error_fraction, program.clone()));
         }

@@ -16,7 +16,7 @@ use std::path::{Path, PathBuf};
 pub use journal::{Entry, Journal, JournalError};
 pub use recall::{recall, recall_with, DemoRecall, HostRejection, RecallError, RecallReport};
 pub use record::{RecordError, Recording};
-pub use robot::{DeviceRobot, EarlyGuess, Robot, RobotError};
+pub use robot::{BabbleProgress, BodyWatch, DeviceRobot, EarlyGuess, Robot, RobotError};
 pub use session::{undo_path, Session, Source, LIVE};
 pub use teachers::TerminalTeacher;
 

@@ -54,6 +54,41 @@ pub struct EarlyGuess {
     pub margin: Option<f64>,
 }
 
+/// How far babbling for a new concept has got, for a progress view ([`BodyWatch::babbling`]).
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
+pub struct BabbleProgress {
+    /// The concept babbled for.
+    pub concept: ConceptId,
+    /// Goals on its path babbling is done with (reached or given up); 0 while it starts.
+    pub goals_done: usize,
+    /// Goals in all (0 until the first is done: the path's ends add some).
+    pub goals: usize,
+    /// Goals reached within tolerance.
+    pub reached: usize,
+    /// Practice performances of the made program played.
+    pub practised: usize,
+    /// Practice performances in all.
+    pub practice_rounds: usize,
+    /// Robot time the plays took so far (device seconds).
+    pub robot_seconds: f64,
+    /// Babbling for this concept is over.
+    pub done: bool,
+}
+
+/// Someone shown what the robot's body does (a page): the camera's view of the hand while it performs,
+/// and babbling's progress. Called from the session's thread, between the steps it watches.
+pub trait BodyWatch: Send + Sync {
+    /// The robot plays `concept`'s program; `frames` came from the camera since the last call (the first
+    /// call of a performance has none: it starts).
+    fn performing(&self, concept: ConceptId, frames: &[crate::motor::camera::CameraFrame]) {
+        let _ = (concept, frames);
+    }
+    /// Babbling for a new concept got a step further.
+    fn babbling(&self, progress: &BabbleProgress) {
+        let _ = progress;
+    }
+}
+
 /// A robot in a teach session.
 pub trait Robot {
     /// `log P(x | λ)` for every model the robot holds.
@@ -100,6 +135,10 @@ pub struct DeviceRobot<T: Transport> {
     pub camera: Option<crate::motor::camera::CameraClient>,
     /// The demonstration being streamed: its frames so far and how often the device reports.
     stream: Option<(Vec<Vec<f32>>, u16)>,
+    /// How many times faster than real time the device's clock runs (`hil-sim --speed`; 1 for a board).
+    pub speed: f64,
+    /// Shown the camera's view of the hand while the robot performs, and babbling's progress.
+    pub watch: Option<std::sync::Arc<dyn BodyWatch>>,
 }
 
 fn scores_of(ranking: &marionette_protocol::message::Ranking) -> Vec<(ModelId, f64)> {
@@ -120,6 +159,8 @@ impl<T: Transport> DeviceRobot<T> {
             left_out: Vec::new(),
             camera: None,
             stream: None,
+            speed: 1.0,
+            watch: None,
         }
     }
 
@@ -241,12 +282,29 @@ impl<T: Transport> Robot for DeviceRobot<T> {
         let Some(&(_, duration)) = self.programs.iter().find(|p| p.0 == concept) else {
             return Ok(false);
         };
+        let speed = self.speed.max(1.0);
+        let start = std::time::Instant::now();
         self.client.play(concept as u16)?;
-        // Feed the watchdog until the program is over (it would walk the strings to rest otherwise).
-        let end = std::time::Instant::now() + duration;
+        let shown = self.camera.as_ref().zip(self.watch.as_deref());
+        if let Some((_, w)) = shown {
+            w.performing(concept, &[]);
+        }
+        // Feed the watchdog until the program is over (it would walk the strings to rest otherwise), every
+        // 100 ms of the device's time, and show the camera's frames as they come.
+        let end = start + duration.div_f64(speed);
+        let mut from = start;
         while std::time::Instant::now() < end {
-            std::thread::sleep(std::time::Duration::from_millis(100));
+            std::thread::sleep(std::time::Duration::from_secs_f64(
+                crate::motor::device_body::FEED_MS / 1000.0 / speed,
+            ));
             self.client.keep_alive()?;
+            if let Some((camera, w)) = shown {
+                let frames = camera.since(from);
+                if let Some(last) = frames.last() {
+                    from = last.received + std::time::Duration::from_nanos(1);
+                }
+                w.performing(concept, &frames);
+            }
         }
         Ok(true)
     }
@@ -277,16 +335,77 @@ impl<T: Transport> Robot for DeviceRobot<T> {
             let Some(hmm) = perform::concept_hmm(memory, id).cloned() else {
                 continue;
             };
-            let mut body = DeviceBody::new(&mut self.client, camera, 1.0);
+            let mut body = Watched {
+                body: DeviceBody::new(&mut self.client, camera, self.speed),
+                watch: self.watch.as_deref(),
+                progress: BabbleProgress {
+                    concept: id,
+                    goals_done: 0,
+                    goals: 0,
+                    reached: 0,
+                    practised: 0,
+                    practice_rounds: cfg.rehearsals + 1,
+                    robot_seconds: 0.0,
+                    done: false,
+                },
+            };
+            body.show();
             let centre = observe(&mut body, rest, cfg.babble.rate_hz)?;
             let mut known = std::mem::take(&mut memory.motor.body);
             let learned =
                 perform::learn_program(&mut body, id, &hmm, rest, centre, &mut known, &cfg);
             memory.motor.body = known;
             let (program, _) = learned?;
+            body.progress.done = true;
+            body.show();
             made(&program);
             memory.motor.set(program);
         }
         Ok(())
+    }
+}
+
+/// A body whose babbling is shown to a [`BodyWatch`]: its steps, and the robot time its plays took.
+struct Watched<'w, B> {
+    body: B,
+    watch: Option<&'w dyn BodyWatch>,
+    progress: BabbleProgress,
+}
+
+impl<B> Watched<'_, B> {
+    fn show(&self) {
+        if let Some(w) = self.watch {
+            w.babbling(&self.progress);
+        }
+    }
+}
+
+impl<B: crate::motor::Body> crate::motor::Body for Watched<'_, B> {
+    fn play(
+        &mut self,
+        keyframes: &[crate::motor::Pose],
+        rate_hz: u16,
+        tail_ms: f64,
+    ) -> Result<Vec<crate::motor::Frame>, crate::motor::MotorError> {
+        let frames = self.body.play(keyframes, rate_hz, tail_ms)?;
+        self.progress.robot_seconds +=
+            (keyframes.len().saturating_sub(1) as f64 / rate_hz.max(1) as f64) + tail_ms / 1000.0;
+        Ok(frames)
+    }
+
+    fn babbled(&mut self, step: crate::motor::BabbleStep) {
+        use crate::motor::BabbleStep;
+        let p = &mut self.progress;
+        match step {
+            BabbleStep::Goal {
+                done,
+                goals,
+                reached,
+            } => (p.goals_done, p.goals, p.reached) = (done, goals, reached),
+            BabbleStep::Practice { done, rounds } => {
+                (p.practised, p.practice_rounds) = (done, rounds)
+            }
+        }
+        self.show();
     }
 }
