@@ -409,3 +409,55 @@ fn rejection_rules_side_by_side() {
         }
     }
 }
+
+/// What `teach --reject` could save if a rejected demo went straight to "is this a new concept?": over
+/// the teaching of every split, a new concept's first demo that the memory rejects saves the punishments
+/// its guesses earn; a taught concept's demo that it rejects costs one question ("no, it is known").
+#[test]
+#[ignore = "minutes of CPU: a measurement, see host/README.md"]
+fn punishments_a_rejecting_robot_would_save() {
+    let path =
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../data/dollar1/classes.jsonl");
+    let demos = data::load(&path).unwrap();
+    let seeds = env_list("OPEN_SET_SEEDS", "1,4");
+    let k = env_list("OPEN_SET_K", "5")[0] as usize;
+    let feats = FeatureConfig::default();
+    let (mut new_n, mut new_rejected, mut saved, mut punished) = (0, 0, 0, 0);
+    let (mut known_n, mut known_rejected) = (0, 0);
+    for &seed in &seeds {
+        for (g, group) in protocols::groups(&demos, false).unwrap() {
+            let s = seed ^ g.len() as u64;
+            let (train, _) = protocols::user_dependent_split(&group, k, s);
+            let mut l = Learner::new(LearnerConfig::default(), s ^ 0x5EED);
+            let mut teacher = OracleTeacher::new();
+            for d in &train {
+                let x = feats.extract(d);
+                let is_new = !l.memory.concepts.iter().any(|c| c.name == d.concept);
+                let rejected = !l.memory.models.is_empty() && {
+                    let th = Thresholds::calibrate(&l.memory, &RejectConfig::default());
+                    reject::decide(&l.memory, &th, &l.score(&x), x.len())
+                        .recognized
+                        .is_none()
+                };
+                teacher.present(&d.concept);
+                let o = l.observe(&x, &mut teacher).unwrap();
+                punished += o.punishments;
+                if l.memory.concepts.len() == 1 && is_new {
+                    // The session's first demo: nothing to guess, nothing to save.
+                } else if is_new {
+                    new_n += 1;
+                    new_rejected += usize::from(rejected);
+                    saved += if rejected { o.punishments } else { 0 };
+                } else {
+                    known_n += 1;
+                    known_rejected += usize::from(rejected);
+                }
+            }
+        }
+    }
+    println!(
+        "user-dependent k = {k}, seeds {seeds:?}: {punished} punishments in all; new concepts' first demos \
+         {new_rejected} of {new_n} rejected, saving {saved} punishments; known concepts' demos \
+         {known_rejected} of {known_n} rejected (one question more each)"
+    );
+}
