@@ -140,7 +140,7 @@ impl LogSum {
 fn scaled(a: &Arrays<'_>, band: usize, f: &mut Forward, x: &[f32], s: &mut Scratch) -> bool {
     let n = a.n;
     let Scratch { dens, next } = s;
-    log_densities::<true>(a, x, dens);
+    let _ = log_densities::<true>(a, x, dens);
     // Normalise by the best density among the states a linear share flows into.
     let mut reach = f.linear_states;
     for _ in 0..band {

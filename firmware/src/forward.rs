@@ -23,8 +23,8 @@
 use marionette_protocol::table::MAX_STATES;
 
 use crate::arrays::{Arrays, Scratch};
-use crate::kernels::{log_densities, log_sum_exp, max_of, predict, MAX_QUADRATIC};
-use crate::math::{exp, ln, EXP_ZERO_BELOW};
+use crate::kernels::{log_densities, log_sum_exp, predict, MAX_QUADRATIC};
+use crate::math::{exp, exp_normal, ln, EXP_NORMAL_FROM};
 
 /// Below this the scale `c_t` is too small to trust in f32: the frame is redone in the log domain.
 pub const MIN_SCALE: f32 = 1e-10;
@@ -88,7 +88,7 @@ impl Default for Forward {
 pub(crate) fn log_step(a: &Arrays<'_>, f: &mut Forward, x: &[f32], first: bool) {
     let n = a.n;
     let mut logb = [0f32; MAX_STATES];
-    log_densities::<true>(a, x, &mut logb);
+    let _ = log_densities::<true>(a, x, &mut logb);
     let mut la = [f32::NEG_INFINITY; MAX_STATES];
     let mut terms = [f32::NEG_INFINITY; MAX_STATES];
     for j in 0..n {
@@ -173,8 +173,7 @@ pub(crate) fn step(a: &Arrays<'_>, f: &mut Forward, x: &[f32], first: bool, scra
     let n = a.n;
     // Log-densities, then (in place) the scaled products pred_j * b'_j.
     let Scratch { dens, next } = scratch;
-    log_densities::<false>(a, x, dens);
-    let top = max_of(&dens[..n]);
+    let top = log_densities::<false>(a, x, dens);
     if first {
         for (v, &l) in next.iter_mut().zip(a.log_init) {
             *v = exp(l);
@@ -184,9 +183,14 @@ pub(crate) fn step(a: &Arrays<'_>, f: &mut Forward, x: &[f32], first: bool, scra
     }
     let mut c = 0.0;
     for (d, &v) in dens.iter_mut().zip(next.iter()).take(n) {
-        // expf is exactly 0 below -104: skip the call for states far from the frame.
+        // z <= 0. Below -87 the product is under 1.2e-38 of the best state's: 0 (and no call in the
+        // loop, so its constants stay in registers).
         let z = *d - top;
-        *d = if z > EXP_ZERO_BELOW { v * exp(z) } else { 0.0 };
+        *d = if z >= EXP_NORMAL_FROM {
+            v * exp_normal(z)
+        } else {
+            0.0
+        };
         c += *d;
     }
     if c >= MIN_SCALE {
@@ -211,8 +215,7 @@ fn unscaled_step(
 ) {
     let n = a.n;
     let mut logb = [0f32; MAX_STATES];
-    log_densities::<true>(a, x, &mut logb);
-    let top = max_of(&logb[..n]);
+    let top = log_densities::<true>(a, x, &mut logb);
     // Mixed step: predictions stay linear (they sum to 1), densities go through the log domain.
     let mut la = [f32::NEG_INFINITY; MAX_STATES];
     for ((l, &v), &lb) in la.iter_mut().zip(next).zip(&logb).take(n) {

@@ -11,13 +11,14 @@ use crate::math::{exp, ln, EXP_ZERO_BELOW};
 pub(crate) const MAX_QUADRATIC: f32 = 1e30;
 
 /// `log b_j(x)` for every state into `out[..n]`, for a dimension known at compile time (so the quadratic
-/// form is unrolled; see [`log_densities`]).
+/// form is unrolled; see [`log_densities`]); returns the largest.
 #[inline(always)]
 pub(crate) fn log_densities_d<const D: usize, const CLAMP: bool>(
     a: &Arrays<'_>,
     x: &[f32],
     out: &mut [f32; MAX_STATES],
-) {
+) -> f32 {
+    let mut top = f32::NEG_INFINITY;
     let p = D * (D + 1) / 2;
     let mut xd = [0f32; D];
     for (v, &xk) in xd.iter_mut().zip(x) {
@@ -32,15 +33,16 @@ pub(crate) fn log_densities_d<const D: usize, const CLAMP: bool>(
         for ((dk, &mk), &xk) in diff.iter_mut().zip(mu).zip(&xd) {
             *dk = xk - mk;
         }
+        // Sums start from their first product, not from 0.0 (`0.0 + p` is an add the compiler keeps).
         let mut q = 0.0;
         let mut at = 0;
         for r in 0..D {
-            let mut z = 0.0;
-            for (c, &dc) in diff.iter().enumerate().take(r + 1) {
-                z += u[at + c] * dc;
+            let mut z = u[at] * diff[0];
+            for c in 1..=r {
+                z += u[at + c] * diff[c];
             }
             at += r + 1;
-            q += z * z;
+            q = if r == 0 { z * z } else { q + z * z };
         }
         // Also catches NaN (0 * inf when a huge feature overflows). The fast path skips this: a NaN or
         // infinite density there makes c_t NaN or 0, which sends the frame to the clamped slow path.
@@ -48,17 +50,21 @@ pub(crate) fn log_densities_d<const D: usize, const CLAMP: bool>(
             q = MAX_QUADRATIC;
         }
         *o = ln - 0.5 * q;
+        if *o > top {
+            top = *o;
+        }
     }
+    top
 }
 
-/// `log b_j(x) = log_norm_j - 0.5 ||U_j (x - mu_j)||^2` for every state into `out[..n]`; `CLAMP` keeps
-/// every value finite for finite input.
+/// `log b_j(x) = log_norm_j - 0.5 ||U_j (x - mu_j)||^2` for every state into `out[..n]`, and the largest
+/// (`-inf` for none); `CLAMP` keeps every value finite for finite input.
 #[inline(always)]
 pub(crate) fn log_densities<const CLAMP: bool>(
     a: &Arrays<'_>,
     x: &[f32],
     out: &mut [f32; MAX_STATES],
-) {
+) -> f32 {
     match a.d {
         1 => log_densities_d::<1, CLAMP>(a, x, out),
         2 => log_densities_d::<2, CLAMP>(a, x, out),
@@ -131,16 +137,4 @@ pub(crate) fn log_sum_exp(v: &[f32]) -> f32 {
     } else {
         m + ln(s)
     }
-}
-
-/// The largest of `v` (`f32::max` would call `fmaxf` on the M4); `-inf` for none.
-#[inline(always)]
-pub(crate) fn max_of(v: &[f32]) -> f32 {
-    let mut m = f32::NEG_INFINITY;
-    for &x in v {
-        if x > m {
-            m = x;
-        }
-    }
-    m
 }

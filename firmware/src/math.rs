@@ -3,8 +3,9 @@
 //! instructions, most of it argument checks the scorer does not need; micromath's `ln` is off by up to
 //! 0.12 below 1, which would bias every log-likelihood. `tests/math.rs` measures all three.
 //!
-//! `exp` is Cephes' `expf` (round `x / ln 2` to `n`, a degree-6 polynomial on the remainder, `n` added
-//! to the exponent bits): within 2 ulp of `e^x`, about 16 instructions. `ln` is musl's `logf` without its
+//! `exp` is Cephes' `expf` reduction (round `x / ln 2` to `n`, the remainder `r` in two steps) with a
+//! degree-5 minimax polynomial for `e^r` and `n` added to the exponent bits: within 3e-7 of `e^x`
+//! relative, about 16 instructions. `ln` is musl's `logf` without its
 //! call and checks (same polynomial, same result to an ulp): about 25.
 
 /// `exp(x)` is exactly 0 for every `x` below this (as `expf`: it underflows past the smallest subnormal).
@@ -17,19 +18,22 @@ const EXP_LN2_LO: f32 = -2.121_944_4e-4;
 /// 1.5 * 2^23: adding it rounds to an integer held in the low mantissa bits.
 const ROUND: f32 = 12_582_912.0;
 
-/// e^x in f32 (relative error below 2.5e-7; 0 below -104, NaN for NaN).
+/// `exp(x)` is a normal f32 from here up to 88.
+pub(crate) const EXP_NORMAL_FROM: f32 = -87.0;
+
+/// e^x in f32 (relative error below 3e-7; 0 below -104, NaN for NaN).
 #[inline(always)]
 pub fn exp(x: f32) -> f32 {
-    if x >= -87.0 {
+    if x >= EXP_NORMAL_FROM {
         exp_normal(if x > 88.0 { 88.0 } else { x })
     } else {
         exp_tiny(x)
     }
 }
 
-/// e^x for x in [-87, 88], where the result is a normal f32.
+/// e^x for x in [-87, 88], where the result is a normal f32 (the caller knows x is there).
 #[inline(always)]
-fn exp_normal(x: f32) -> f32 {
+pub(crate) fn exp_normal(x: f32) -> f32 {
     let (p, n) = reduce(x);
     f32::from_bits((p.to_bits() as i32).wrapping_add(n << 23) as u32)
 }
@@ -41,13 +45,10 @@ fn reduce(x: f32) -> (f32, i32) {
     let n = (t.to_bits() as i32).wrapping_sub(ROUND.to_bits() as i32);
     let k = t - ROUND;
     let r = (x - k * EXP_LN2_HI) - k * EXP_LN2_LO;
-    let p = (((((1.987_569_1e-4 * r + 1.398_199_9e-3) * r + 8.333_452e-3) * r + 4.166_579_6e-2)
+    // Minimax for e^r on [-ln 2 / 2, ln 2 / 2] with the constant term 1 (2.4e-7 relative in f32).
+    let p = ((((8.297_655e-3 * r + 4.191_538_3e-2) * r + 1.666_757_5e-1) * r + 4.999_889_4e-1) * r
+        + 9.999_997e-1)
         * r
-        + 1.666_666_5e-1)
-        * r
-        + 0.5)
-        * (r * r)
-        + r
         + 1.0;
     (p, n)
 }
