@@ -20,18 +20,18 @@ use crate::math::{exp, ln};
 /// The band of a model with a backward transition.
 pub const DENSE: u8 = 255;
 /// Transitions below this go through the ln of the share (a linear product could underflow).
-const MIN_LINEAR_TRANSITION: f32 = 1e-10;
+pub(crate) const MIN_LINEAR_TRANSITION: f32 = 1e-10;
 
 /// A share below e^-40 is kept as its ln.
 const LN_TINY: f32 = -40.0;
 /// A share kept as its ln goes back to the linear form above e^-36.
 const LN_BACK: f32 = -36.0;
 /// Every ln-kept state must be this far below the scale `c_t`, which leaves them out.
-const LN_LEFT_OUT: f32 = -30.0;
+pub(crate) const LN_LEFT_OUT: f32 = -30.0;
 /// A linear product below this (before the division by `c_t`) is kept as its ln instead.
 const MIN_PRODUCT: f32 = 1e-30;
 /// An ln-kept input below this is negligible next to linear inputs of at least `MIN_PRODUCT` (1.6e-8).
-const LN_NEGLIGIBLE_INPUT: f32 = -87.0;
+pub(crate) const LN_NEGLIGIBLE_INPUT: f32 = -87.0;
 /// A term this far below the largest adds less than 4e-11 to a sum: its `exp` is skipped.
 const LN_SKIP: f32 = 24.0;
 
@@ -68,19 +68,29 @@ pub(crate) fn banded_step(
 
 /// The frame wholly in the log domain, then each state back in the form its share calls for.
 #[inline(never)]
-fn exact_frame(a: &Arrays<'_>, f: &mut Forward, x: &[f32], first: bool) {
+pub(crate) fn exact_frame(a: &Arrays<'_>, f: &mut Forward, x: &[f32], first: bool) {
     let n = a.n;
     if !first {
+        // ln of the shares: a chain's linear values are its shares times e^ln_scale.
+        let scale = f.ln_scale;
         for (j, al) in f.alpha.iter_mut().enumerate().take(n) {
             let bit = 1 << j;
             if f.linear_states & bit != 0 {
-                *al = ln(*al);
-            } else if f.log_states & bit == 0 {
+                *al = ln(*al) - scale;
+            } else if f.log_states & bit != 0 {
+                *al -= scale;
+            } else {
                 *al = f32::NEG_INFINITY;
             }
         }
     }
     log_step(a, f, x, first);
+    settle(f, n);
+}
+
+/// Puts each of the first `n` states, `alpha` holding ln shares that sum to 1, in the form its share
+/// calls for: linear from e^-40, ln below, 0 below e^-5000 (what a table's LOG_ZERO makes, a zero).
+pub(crate) fn settle(f: &mut Forward, n: usize) {
     let (mut linear, mut logs) = (0u16, 0u16);
     for (j, al) in f.alpha.iter_mut().enumerate().take(n) {
         if *al >= LN_TINY {
@@ -89,24 +99,30 @@ fn exact_frame(a: &Arrays<'_>, f: &mut Forward, x: &[f32], first: bool) {
         } else if *al > ZERO_TRANSITION_LOG {
             logs |= 1 << j;
         } else {
-            // Below e^-5000: what a table's LOG_ZERO makes, a zero.
             *al = 0.0;
         }
     }
     f.linear_states = linear;
     f.log_states = logs;
+    f.ln_scale = 0.0;
 }
 
 /// ln of the sum of `exp` of the terms `push`ed, skipping those more than [`LN_SKIP`] below the largest.
-struct LogSum {
+pub(crate) struct LogSum {
     max: f32,
     /// sum of exp(term - max)
     sum: f32,
 }
 
 impl LogSum {
+    /// No term yet.
+    pub(crate) const EMPTY: Self = Self {
+        max: f32::NEG_INFINITY,
+        sum: 0.0,
+    };
+
     #[inline(always)]
-    fn push(&mut self, t: f32) {
+    pub(crate) fn push(&mut self, t: f32) {
         if self.max == f32::NEG_INFINITY {
             (self.max, self.sum) = (t, 1.0);
         } else if t > self.max {
@@ -125,8 +141,9 @@ impl LogSum {
         }
     }
 
+    /// The ln of the sum; `-inf` for no term.
     #[inline(always)]
-    fn value(&self) -> f32 {
+    pub(crate) fn value(&self) -> f32 {
         if self.sum == 1.0 {
             self.max
         } else {
@@ -140,7 +157,7 @@ impl LogSum {
 fn scaled(a: &Arrays<'_>, band: usize, f: &mut Forward, x: &[f32], s: &mut Scratch) -> bool {
     let n = a.n;
     let Scratch { dens, next } = s;
-    let _ = log_densities::<true>(a, x, dens);
+    let _ = log_densities::<true>(a, x, dens, n);
     // Normalise by the best density among the states a linear share flows into.
     let mut reach = f.linear_states;
     for _ in 0..band {
@@ -162,10 +179,7 @@ fn scaled(a: &Arrays<'_>, band: usize, f: &mut Forward, x: &[f32], s: &mut Scrat
     for j in 0..n {
         let bit = 1u16 << j;
         let mut lin = 0.0f32;
-        let mut kept = LogSum {
-            max: f32::NEG_INFINITY,
-            sum: 0.0,
-        };
+        let mut kept = LogSum::EMPTY;
         for i in j.saturating_sub(band)..=j {
             let (from, k) = (1u16 << i, i * n + j);
             if linear & from != 0 {

@@ -35,12 +35,15 @@ pub(crate) const ZERO_TRANSITION_LOG: f32 = -5.0e3;
 /// Models with a transition below this (and not banded) run in the log domain (see the module docs).
 pub const MIN_DENSE_TRANSITION: f32 = 1e-30;
 
-/// The forward state of one model: RAM per model is `4 * (MAX_STATES + 2)` bytes.
+/// The forward state of one model: RAM per model is `4 * (MAX_STATES + 3)` bytes.
 #[derive(Debug, Clone, Copy)]
 pub struct Forward {
     /// State `j`'s share, or its ln when bit `j` of `log_states` is set.
     pub(crate) alpha: [f32; MAX_STATES],
     pub(crate) log_likelihood: f32,
+    /// ln of the sum of the linear `alpha` (chains, [`crate::chain`], which defer the division by it; 0
+    /// for the other steps, whose linear `alpha` sum to 1).
+    pub(crate) ln_scale: f32,
     /// States whose `alpha` holds the ln of their share.
     pub(crate) log_states: u16,
     /// States whose `alpha` holds a non-zero share (banded models; the others leave it 0).
@@ -53,14 +56,15 @@ impl Forward {
         Self {
             alpha: [0.0; MAX_STATES],
             log_likelihood: 0.0,
+            ln_scale: 0.0,
             log_states: 0,
             linear_states: 0,
         }
     }
 
-    /// The normalised forward variables: state `j`'s share of the forward probability, or its ln when bit
-    /// `j` of [`Forward::log_states`] is set (every state of a model that runs in the log domain, the
-    /// states of a banded model whose share is below e^-40).
+    /// The forward variables: state `j`'s share of the forward probability (times the scale of a chain,
+    /// `e^ln_scale`), or its ln when bit `j` of [`Forward::log_states`] is set (every state of a model
+    /// that runs in the log domain, the states of a banded model whose share is tiny).
     pub fn alpha(&self) -> &[f32; MAX_STATES] {
         &self.alpha
     }
@@ -88,7 +92,7 @@ impl Default for Forward {
 pub(crate) fn log_step(a: &Arrays<'_>, f: &mut Forward, x: &[f32], first: bool) {
     let n = a.n;
     let mut logb = [0f32; MAX_STATES];
-    let _ = log_densities::<true>(a, x, &mut logb);
+    let _ = log_densities::<true>(a, x, &mut logb, n);
     let mut la = [f32::NEG_INFINITY; MAX_STATES];
     let mut terms = [f32::NEG_INFINITY; MAX_STATES];
     for j in 0..n {
@@ -173,7 +177,7 @@ pub(crate) fn step(a: &Arrays<'_>, f: &mut Forward, x: &[f32], first: bool, scra
     let n = a.n;
     // Log-densities, then (in place) the scaled products pred_j * b'_j.
     let Scratch { dens, next } = scratch;
-    let top = log_densities::<false>(a, x, dens);
+    let top = log_densities::<false>(a, x, dens, n);
     if first {
         for (v, &l) in next.iter_mut().zip(a.log_init) {
             *v = exp(l);
@@ -215,7 +219,7 @@ fn unscaled_step(
 ) {
     let n = a.n;
     let mut logb = [0f32; MAX_STATES];
-    let top = log_densities::<true>(a, x, &mut logb);
+    let top = log_densities::<true>(a, x, &mut logb, n);
     // Mixed step: predictions stay linear (they sum to 1), densities go through the log domain.
     let mut la = [f32::NEG_INFINITY; MAX_STATES];
     for ((l, &v), &lb) in la.iter_mut().zip(next).zip(&logb).take(n) {

@@ -10,15 +10,18 @@ use crate::math::{exp, ln, EXP_ZERO_BELOW};
 /// Largest quadratic form used; keeps log-densities finite for huge (finite) features.
 pub(crate) const MAX_QUADRATIC: f32 = 1e30;
 
-/// `log b_j(x)` for every state into `out[..n]`, for a dimension known at compile time (so the quadratic
-/// form is unrolled; see [`log_densities`]); returns the largest.
+/// `log b_j(x)` for the first `m` states into `out[..m]`, for a dimension known at compile time (so the
+/// quadratic form is unrolled; see [`log_densities`]); returns the largest and the sum of the quadratic
+/// forms (NaN or above `MAX_QUADRATIC` when one of them is).
 #[inline(always)]
-pub(crate) fn log_densities_d<const D: usize, const CLAMP: bool>(
+fn log_densities_d<const D: usize, const CLAMP: bool>(
     a: &Arrays<'_>,
     x: &[f32],
     out: &mut [f32; MAX_STATES],
-) -> f32 {
+    m: usize,
+) -> (f32, f32) {
     let mut top = f32::NEG_INFINITY;
+    let mut q_sum = 0.0f32;
     let p = D * (D + 1) / 2;
     let mut xd = [0f32; D];
     for (v, &xk) in xd.iter_mut().zip(x) {
@@ -28,6 +31,7 @@ pub(crate) fn log_densities_d<const D: usize, const CLAMP: bool>(
         .iter_mut()
         .zip(a.means.chunks_exact(D))
         .zip(a.chol.chunks_exact(p).zip(a.log_norm))
+        .take(m)
     {
         let mut diff = [0f32; D];
         for ((dk, &mk), &xk) in diff.iter_mut().zip(mu).zip(&xd) {
@@ -44,33 +48,59 @@ pub(crate) fn log_densities_d<const D: usize, const CLAMP: bool>(
             at += r + 1;
             q = if r == 0 { z * z } else { q + z * z };
         }
-        // Also catches NaN (0 * inf when a huge feature overflows). The fast path skips this: a NaN or
-        // infinite density there makes c_t NaN or 0, which sends the frame to the clamped slow path.
+        // Also catches NaN (0 * inf when a huge feature overflows).
         if CLAMP && (q.is_nan() || q > MAX_QUADRATIC) {
             q = MAX_QUADRATIC;
         }
+        q_sum += q;
         *o = ln - 0.5 * q;
         if *o > top {
             top = *o;
         }
     }
-    top
+    (top, q_sum)
 }
 
-/// `log b_j(x) = log_norm_j - 0.5 ||U_j (x - mu_j)||^2` for every state into `out[..n]`, and the largest
-/// (`-inf` for none); `CLAMP` keeps every value finite for finite input.
+/// [`log_densities_d`] for the model's dimension.
+#[inline(always)]
+fn log_densities_of<const CLAMP: bool>(
+    a: &Arrays<'_>,
+    x: &[f32],
+    out: &mut [f32; MAX_STATES],
+    m: usize,
+) -> (f32, f32) {
+    match a.d {
+        1 => log_densities_d::<1, CLAMP>(a, x, out, m),
+        2 => log_densities_d::<2, CLAMP>(a, x, out, m),
+        3 => log_densities_d::<3, CLAMP>(a, x, out, m),
+        _ => log_densities_d::<4, CLAMP>(a, x, out, m),
+    }
+}
+
+/// The densities again with every quadratic form clamped (huge or NaN ones are rare: out of line).
+#[cold]
+#[inline(never)]
+fn log_densities_clamped(a: &Arrays<'_>, x: &[f32], out: &mut [f32; MAX_STATES], m: usize) -> f32 {
+    log_densities_of::<true>(a, x, out, m).0
+}
+
+/// `log b_j(x) = log_norm_j - 0.5 ||U_j (x - mu_j)||^2` for the first `m` states into `out[..m]`, and
+/// the largest (`-inf` for none). `CLAMP` keeps every value finite for finite input (a quadratic form is
+/// at most `MAX_QUADRATIC`); without it a NaN or infinite density makes the dense step's `c_t` NaN or 0,
+/// which sends the frame to its clamped slow path.
 #[inline(always)]
 pub(crate) fn log_densities<const CLAMP: bool>(
     a: &Arrays<'_>,
     x: &[f32],
     out: &mut [f32; MAX_STATES],
+    m: usize,
 ) -> f32 {
-    match a.d {
-        1 => log_densities_d::<1, CLAMP>(a, x, out),
-        2 => log_densities_d::<2, CLAMP>(a, x, out),
-        3 => log_densities_d::<3, CLAMP>(a, x, out),
-        _ => log_densities_d::<4, CLAMP>(a, x, out),
+    let (top, q_sum) = log_densities_of::<false>(a, x, out, m);
+    // One test per frame instead of one per state: the sum is NaN or above the bound when a form is.
+    if CLAMP && (q_sum.is_nan() || q_sum > MAX_QUADRATIC) {
+        return log_densities_clamped(a, x, out, m);
     }
+    top
 }
 
 /// `next_j = sum_i alpha_i a_ij` for `N` states known at compile time: the accumulators stay in FPU

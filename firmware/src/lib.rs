@@ -20,6 +20,7 @@
 mod arrays;
 mod banded;
 pub mod can;
+mod chain;
 pub mod device;
 pub mod fake_flash;
 pub mod forward;

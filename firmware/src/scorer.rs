@@ -1,6 +1,7 @@
 //! The streaming scorer: the forward state of every model of the active table, updated frame by frame,
-//! ranked at the end of a demonstration. Which step a model runs (dense scaled, banded scaled, or log
-//! domain; [`crate::forward`], [`crate::banded`]) is decided once per model at [`Scorer::begin`].
+//! ranked at the end of a demonstration. Which step a model runs (dense scaled, chain, banded scaled, or
+//! log domain; [`crate::forward`], [`crate::chain`], [`crate::banded`]) is decided once per model at
+//! [`Scorer::begin`].
 
 use marionette_protocol::recall::{decide, Candidate, Decision};
 use marionette_protocol::table::{ModelTable, ModelView, DENSE_BAND, MAX_MODELS};
@@ -8,6 +9,7 @@ use marionette_protocol::{Ranking, Score, MAX_NAME};
 
 use crate::arrays::{Arrays, Scratch, SCRATCH};
 use crate::banded::{band_of, banded_step, DENSE};
+use crate::chain::{chain_step, has_tiny};
 use crate::forward::{log_step, step, MIN_DENSE_TRANSITION};
 pub use crate::forward::{Forward, MIN_SCALE};
 
@@ -18,6 +20,10 @@ pub(crate) enum Path {
     Dense,
     /// No backward transition, no jump beyond the band: the banded scaled step.
     Banded(u8),
+    /// Banded, band 1 or 2: the chain step.
+    Chain(u8),
+    /// A chain with a tiny transition (not 0, below 1e-10): the chain step, checking its products.
+    ChainTiny(u8),
     /// Anything else: wholly in the log domain.
     Log,
 }
@@ -27,11 +33,20 @@ impl Path {
     fn of(n: usize, at: impl Fn(usize) -> (f32, f32)) -> Self {
         let band = band_of(n, |k| at(k).0);
         if band != DENSE {
-            Path::Banded(band)
+            Self::banded(n, band, at)
         } else if (0..n * n).all(|k| at(k).1 >= MIN_DENSE_TRANSITION) {
             Path::Dense
         } else {
             Path::Log
+        }
+    }
+
+    /// A banded model's step: the chain step when its transitions allow it.
+    fn banded(n: usize, band: u8, at: impl Fn(usize) -> (f32, f32)) -> Self {
+        match band {
+            1 | 2 if has_tiny(n, band, &at) => Path::ChainTiny(band),
+            1 | 2 => Path::Chain(band),
+            _ => Path::Banded(band),
         }
     }
 
@@ -42,10 +57,11 @@ impl Path {
     /// The table carries the band of its transitions (validated when the table was opened), so a banded
     /// model needs no scan of its transitions here.
     fn of_view(m: &ModelView<'_>) -> Self {
+        let at = |k| (m.log_trans.get(k), m.trans.get(k));
         if m.band != DENSE_BAND && (m.band as usize) < m.n_states {
-            Path::Banded(m.band)
+            Self::banded(m.n_states, m.band, at)
         } else {
-            Self::of(m.n_states, |k| (m.log_trans.get(k), m.trans.get(k)))
+            Self::of(m.n_states, at)
         }
     }
 }
@@ -63,6 +79,10 @@ fn step_by(
     match path {
         Path::Dense => step(a, f, x, first, scratch),
         Path::Banded(band) => banded_step(a, band as usize, f, x, first, scratch),
+        Path::Chain(1) => chain_step::<1, false>(a, f, x, first, scratch),
+        Path::Chain(_) => chain_step::<2, false>(a, f, x, first, scratch),
+        Path::ChainTiny(1) => chain_step::<1, true>(a, f, x, first, scratch),
+        Path::ChainTiny(_) => chain_step::<2, true>(a, f, x, first, scratch),
         Path::Log => log_step(a, f, x, first),
     }
 }

@@ -116,9 +116,10 @@ fn ties_rank_by_model_id() {
 
 #[test]
 fn ram_per_scorer_is_the_forward_state_only() {
-    // 64 models × ((16 alphas + 1 log-likelihood + mode) × 4 bytes + an 8-byte place in the table), counters.
+    // 64 models × ((16 alphas + log-likelihood + a chain's scale + modes) × 4 bytes + an 8-byte place in
+    // the table), counters.
     let size = std::mem::size_of::<Scorer>();
-    assert!(size <= 64 * (18 * 4 + 8) + 16, "{size}");
+    assert!(size <= 64 * (19 * 4 + 8) + 16, "{size}");
 }
 
 #[test]
