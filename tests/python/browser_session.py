@@ -220,9 +220,11 @@ class Page:
         return base + (events[-1][2] - t0) / 1000.0
 
 
-async def answer(page, demo, i, m):
+async def answer(page, demo, i, m, mistake=False):
+    """Answers as the oracle would; with `mistake`, the wrong answer (a slip of the hand): No for Yes, Yes
+    for No, a wrong name."""
     if m["type"] == "guess":
-        yes = m["name"] == demo["concept"]
+        yes = (m["name"] == demo["concept"]) != mistake
         if i % 2 == 0:
             await page.page.keyboard.press("y" if yes else "n")
         else:
@@ -230,7 +232,7 @@ async def answer(page, demo, i, m):
         return "yes" if yes else "no"
     if m["type"] == "ask_name":
         await page.page.fill("#name", "")
-        await page.page.type("#name", demo["concept"])
+        await page.page.type("#name", demo["concept"] + (" by mistake" if mistake else ""))
         await page.page.keyboard.press("Enter")
         return "name"
     return None
@@ -253,14 +255,90 @@ async def run(args):
             # "open": kill at --kill-at whatever its first answer; "no": at the next first answer No.
             plan = {"arm": "open"}
             for i, demo in enumerate(demos):
+                if i == args.undo_at:
+                    report["undo"] = await mistake_undone(args, page, tab, server, i, demo)
                 server = await teach_one(args, page, tab, server, i, demo, report, plan)
             await page.wait_phase("the end of the session", "draw")
+            if args.recall:
+                report["recall"] = await recall_mode(args, page, tab, demos[:args.recall])
             await browser.close()
     finally:
         stop_server(server)
     with open(args.out, "w") as f:
         json.dump(report, f, indent=1)
     print("all demonstrations taught")
+
+
+def read_bytes(path):
+    try:
+        with open(path, "rb") as f:
+            return f.read()
+    except FileNotFoundError:
+        return None
+
+
+def load_json(path):
+    b = read_bytes(path)
+    return None if b is None else json.loads(b)
+
+
+async def mistake_undone(args, page, tab, server, i, demo):
+    """Demonstration `i` taught with a mistaken first answer, then Undo: the memory file must be what it
+    was before the demonstration. Returns what happened (the test checks it)."""
+    await page.wait_phase(f"the page ready for demonstration {i} (the mistake)", "draw")
+    before = load_json(args.memory)
+    page.seen = await tab.evaluate("window.marionetteMessages.length")
+    await page.draw(events_of(demo["points"], 1))
+    answers, learned, mistaken = [], None, True
+    while learned is None:
+        for m in await page.messages(f"demonstration {i} with a mistake, after {answers}"):
+            if m["type"] in ("guess", "ask_name"):
+                # After a mistaken No to the right concept, a new one gets a wrong name too.
+                a = await answer(page, demo, i, m, mistake=mistaken or m["type"] == "ask_name")
+                answers.append(a + (" (mistake)" if mistaken else ""))
+                mistaken = False
+            elif m["type"] == "learned":
+                learned = m["name"]
+    after_mistake = load_json(args.memory)
+    await page.wait_for("Undo enabled", "() => !document.getElementById('undo').disabled", None)
+    await tab.click("#undo")
+    undone = None
+    while undone is None:
+        for m in await page.messages(f"the undo of demonstration {i}"):
+            if m["type"] == "undone":
+                undone = m["demo"]
+    await page.wait_phase("the page ready after the undo", "draw")
+    after_undo = load_json(args.memory)
+    print(f"demo {i} {demo['id']}: {answers} -> {learned}, undone", flush=True)
+    return {"demo": i, "answers": answers, "learned": learned, "undone": undone,
+            "changed_by_mistake": after_mistake != before, "restored": after_undo == before}
+
+
+async def recall_mode(args, page, tab, demos):
+    """Recall mode: the robot only recognises. Each of `demos` drawn once; the memory file and the
+    recording must not change."""
+    memory, record = read_bytes(args.memory), read_bytes(args.record) if args.record else None
+    await tab.check("#recall")
+    await page.wait_for("recall mode", "() => (window.marionetteMessages || []).filter(m => m.type === 'state')"
+                        ".slice(-1).some(m => m.recall && m.phase === 'draw')", None)
+    out = []
+    for k, demo in enumerate(demos):
+        page.seen = await tab.evaluate("window.marionetteMessages.length")
+        await page.draw(events_of(demo["points"], 1))
+        got = None
+        while got is None:
+            for m in await page.messages(f"recall of {demo['id']}"):
+                if m["type"] == "recognised":
+                    got = {"concept": demo["concept"], "recognised": m["name"], "performed": m["performed"]}
+                elif m["type"] in ("guess", "ask_name"):
+                    raise SessionFailed(f"in recall mode the page was asked to teach: {m}")
+        out.append(got)
+        await page.wait_for("the page ready in recall mode", "() => (window.marionetteMessages || [])"
+                            ".filter(m => m.type === 'state').slice(-1).some(m => m.phase === 'draw')", None)
+        print(f"recall {demo['id']} ({demo['concept']}): {got['recognised']}", flush=True)
+    await tab.uncheck("#recall")
+    return {"strokes": out, "memory_unchanged": read_bytes(args.memory) == memory,
+            "recording_unchanged": read_bytes(args.record) == record if args.record else None}
 
 
 async def teach_one(args, page, tab, server, i, demo, report, plan):
@@ -297,16 +375,19 @@ async def teach_one(args, page, tab, server, i, demo, report, plan):
                     entry["guesses"].append({"name": m["name"], "performed": m["performed"]})
                 if kill == "resumed":
                     # The resumed session asks about this same demonstration, where it stopped.
-                    if m["demo"] != i:
+                    if m["demo"] != entry["asked_demo"]:
                         raise SessionFailed(f"after --resume the page was asked about demonstration "
-                                            f"{m['demo']}, not {i}: {m}")
+                                            f"{m['demo']}, not {entry['asked_demo']}: {m}")
                     entry["resumed_question"] = m["type"]
                     kill = None
-                elif entry["pen_up_to_question_ms"] is None:
-                    # On the page's clock: from its pen-up handler to the question's arrival.
-                    ups = await tab.evaluate("window.marionettePenUps")
-                    if ups:
-                        entry["pen_up_to_question_ms"] = m["received_at"] - ups[-1]
+                else:
+                    # The session's index of this demonstration (an undone one keeps its own).
+                    entry["asked_demo"] = m["demo"]
+                    if entry["pen_up_to_question_ms"] is None:
+                        # On the page's clock: from its pen-up handler to the question's arrival.
+                        ups = await tab.evaluate("window.marionettePenUps")
+                        if ups:
+                            entry["pen_up_to_question_ms"] = m["received_at"] - ups[-1]
                 if args.screenshot and i == args.screenshot_at and not entry["answers"]:
                     await asyncio.sleep(0.4)  # the performance half drawn
                     await tab.screenshot(path=args.screenshot)
@@ -366,6 +447,10 @@ def main():
     a.add_argument("--kill-at", type=int, default=-1)
     a.add_argument("--screenshot")
     a.add_argument("--screenshot-at", type=int, default=-1)
+    a.add_argument("--undo-at", type=int, default=-1,
+                   help="before demonstration K, teach it with a mistaken first answer and undo that")
+    a.add_argument("--recall", type=int, default=0,
+                   help="at the end, draw the first N demonstrations in recall mode")
     a.add_argument("--camera", help="hil-sim's camera socket (the server babbles and performs with it)")
     a.add_argument("--speed", type=float, default=1.0, help="hil-sim's --speed (with --camera)")
     a.add_argument("--chromium", default="/usr/bin/chromium")

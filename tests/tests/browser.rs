@@ -1,7 +1,8 @@
 //! `marionette web` with a person at the page, played by Debian's headless Chromium through the DevTools
 //! protocol (`tests/python/browser_session.py`, Playwright for Python on the system's Chromium): 40 real
 //! demonstrations drawn as pointer events at their recorded times, the oracle's answers, the server
-//! killed mid-session and resumed. Then the recording must be those demonstrations, and `marionette teach`
+//! killed mid-session and resumed, a mistaken answer undone, and recall mode at the end (the memory file
+//! unchanged). Then the recording must be those demonstrations, and `marionette teach`
 //! of it must make the same memory as the page did: one code path, whatever the front end.
 
 use std::path::Path;
@@ -15,6 +16,10 @@ const DEMOS: usize = 40;
 const SEED: u64 = 1;
 /// The demonstration during which the server is killed and resumed.
 const KILL_AT: usize = 20;
+/// Before this demonstration is taught, it is taught with a mistaken first answer and undone.
+const UNDO_AT: usize = 24;
+/// At the end, this many of the demonstrations are drawn again in recall mode.
+const RECALLED: usize = 4;
 /// hil-sim's speed-up with the plant and camera (as `marionette demo` runs it).
 const SPEED: &str = "8";
 
@@ -104,6 +109,8 @@ fn a_person_at_the_page_teaches_what_teach_of_the_recording_teaches() {
         .arg(&log)
         .args(["--seed", &SEED.to_string(), "--odd-rate"])
         .args(["--kill-at", &KILL_AT.to_string()])
+        .args(["--undo-at", &UNDO_AT.to_string()])
+        .args(["--recall", &RECALLED.to_string()])
         // The page hears from the server within a second or two; a minute of silence is a failure.
         .args(["--wait-s", "60"])
         .args(["--screenshot-at", "14", "--screenshot"])
@@ -179,6 +186,38 @@ fn a_person_at_the_page_teaches_what_teach_of_the_recording_teaches() {
         kills.iter().any(|(_, a)| *a == &serde_json::json!(["no"])),
         "no kill after a journaled No: {kills:?}"
     );
+
+    // A mistaken answer changed the memory, and the undo put back exactly the memory from before that
+    // demonstration (the later kill's --resume replays the journal with the undo in it, and the memory
+    // `teach` of the recording makes, below, is the page's).
+    let undo = &report["undo"];
+    assert_eq!(undo["demo"], UNDO_AT, "{undo}");
+    assert_eq!(undo["undone"], UNDO_AT, "{undo}");
+    assert!(
+        undo["answers"][0].as_str().unwrap().ends_with("(mistake)"),
+        "{undo}"
+    );
+    assert_eq!(undo["changed_by_mistake"], true, "{undo}");
+    assert_eq!(undo["restored"], true, "{undo}");
+    assert!(
+        kills.iter().any(|(k, _)| *k > UNDO_AT),
+        "no kill and resume after the undo: {kills:?}"
+    );
+
+    // Recall mode: the robot only recognises; the memory file and the recording stay as they were.
+    let recall = &report["recall"];
+    let strokes = recall["strokes"].as_array().unwrap();
+    assert_eq!(strokes.len(), RECALLED, "{recall}");
+    let right = strokes
+        .iter()
+        .filter(|s| s["recognised"] == s["concept"])
+        .count();
+    assert!(
+        right + 1 >= RECALLED,
+        "recall mode recognised {right} of {RECALLED}: {recall}"
+    );
+    assert_eq!(recall["memory_unchanged"], true, "{recall}");
+    assert_eq!(recall["recording_unchanged"], true, "{recall}");
 
     // The recording holds the demonstrations as drawn: each point within a pixel of the demo's path at
     // its time, the stroke's end within 20 ms, the concept as the answers made it.
