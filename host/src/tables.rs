@@ -49,8 +49,8 @@ pub enum TableBuildError {
     Table(#[source] marionette_protocol::table::TableError),
 }
 
-fn short_name(name: &str) -> String {
-    // At most 16 bytes, cut at a character boundary.
+/// A concept's name as a table holds it: at most 16 bytes (`MAX_NAME`), cut at a character boundary.
+pub fn short_name(name: &str) -> String {
     let mut end = name.len().min(marionette_protocol::MAX_NAME);
     while !name.is_char_boundary(end) {
         end -= 1;

@@ -248,6 +248,21 @@ pub fn user_dependent_split<'a>(
     (train, test)
 }
 
+/// One run of the user-dependent protocol exactly as [`user_dependent`] draws it: the training demos (in
+/// presentation order) and test demos of repeat `repeat` at `k` of the group at `group_index` (groups in
+/// name order, [`groups`]), and the seed its learner starts from.
+pub fn user_dependent_draw<'a>(
+    group: &[&'a Demo],
+    seed: u64,
+    k: usize,
+    group_index: usize,
+    repeat: usize,
+) -> (Vec<&'a Demo>, Vec<&'a Demo>, u64) {
+    let run_seed = mix(seed, &[k as u64, group_index as u64, repeat as u64]);
+    let (train, test) = user_dependent_split(group, k, run_seed);
+    (train, test, run_seed ^ 0x5EED)
+}
+
 /// Every run of the user-dependent protocol, on `cfg.threads` threads; runs in (k, group, repeat) order.
 pub fn user_dependent(
     demos: &[Demo],
@@ -301,10 +316,10 @@ pub fn user_dependent(
                 let Some((k, gi, g, r)) = jobs.get(j) else {
                     break;
                 };
-                let seed = mix(cfg.seed, &[*k as u64, *gi as u64, *r as u64]);
-                let (mut train, test) = user_dependent_split(group_demos[*gi], *k, seed);
+                let (mut train, test, learner_seed) =
+                    user_dependent_draw(group_demos[*gi], cfg.seed, *k, *gi, *r);
                 train.retain(|d| !unseen.contains(&d.concept));
-                let res = learn_and_recall(&train, &test, cfg, seed ^ 0x5EED, cfg.baselines);
+                let res = learn_and_recall(&train, &test, cfg, learner_seed, cfg.baselines);
                 progress.advance(train.len() as u64);
                 let run = res.map(|result| UserDependentRun {
                     group: g.clone(),

@@ -154,16 +154,19 @@ pub fn recall_with(
             source,
         })?;
         let decision = match rejection {
-            None => DemoRecall {
-                id: d.id.clone(),
-                best: r.best_name.to_string(),
-                recognized_as: r
-                    .recognized
-                    .filter(|_| !r.best_name.is_empty())
-                    .map(|_| r.best_name.to_string()),
-                margin: r.margin.is_finite().then_some(f64::from(r.margin)),
-                slack: None,
-            },
+            None => {
+                let name = full_name(&labels, &r.best_name);
+                DemoRecall {
+                    id: d.id.clone(),
+                    best: name.clone(),
+                    recognized_as: r
+                        .recognized
+                        .filter(|_| !name.is_empty())
+                        .map(|_| name.clone()),
+                    margin: r.margin.is_finite().then_some(f64::from(r.margin)),
+                    slack: None,
+                }
+            }
             Some(h) => decide_on_host(h, d, &r)?,
         };
         let got = decision.recognized_as.clone().unwrap_or_default();
@@ -206,6 +209,18 @@ pub fn recall_with(
     })
 }
 
+/// The concept a device's name stands for: a table holds at most the first 16 bytes of each name
+/// (`tables::short_name`), so the one concept of the data with that short name; else the name as it came.
+fn full_name(labels: &[String], device: &str) -> String {
+    let mut matching = labels
+        .iter()
+        .filter(|l| crate::tables::short_name(l) == device);
+    match (matching.next(), matching.next()) {
+        (Some(one), None) => one.clone(),
+        _ => device.to_string(),
+    }
+}
+
 /// The memory's decision on the device's scores of one demo.
 fn decide_on_host(
     h: &HostRejection,
@@ -244,4 +259,24 @@ fn decide_on_host(
         margin: decision.margin.is_finite().then_some(decision.margin),
         slack: decision.slack.is_finite().then_some(decision.slack),
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::full_name;
+
+    #[test]
+    fn a_device_name_cut_at_16_bytes_reads_back_as_the_full_concept_name() {
+        let labels = ["right_curly_brace".to_string(), "circle".to_string()];
+        assert_eq!(full_name(&labels, "right_curly_brac"), "right_curly_brace");
+        assert_eq!(full_name(&labels, "circle"), "circle");
+        assert_eq!(full_name(&labels, "unknown"), "unknown");
+        assert_eq!(full_name(&labels, ""), "");
+        // Two concepts with the same first 16 bytes: the device's name stays as it came.
+        let twins = [
+            "abcdefghijklmnop_1".to_string(),
+            "abcdefghijklmnop_2".to_string(),
+        ];
+        assert_eq!(full_name(&twins, "abcdefghijklmnop"), "abcdefghijklmnop");
+    }
 }
