@@ -33,7 +33,7 @@ const MIN_PRODUCT: f32 = 1e-30;
 /// An ln-kept input below this is negligible next to linear inputs of at least `MIN_PRODUCT` (1.6e-8).
 pub(crate) const LN_NEGLIGIBLE_INPUT: f32 = -87.0;
 /// A term this far below the largest adds less than 4e-11 to a sum: its `exp` is skipped.
-const LN_SKIP: f32 = 24.0;
+pub(crate) const LN_SKIP: f32 = 24.0;
 
 /// The largest forward jump of a non-zero transition, or [`DENSE`] when a transition goes backward.
 pub(crate) fn band_of(n: usize, log_trans: impl Fn(usize) -> f32) -> u8 {

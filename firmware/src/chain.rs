@@ -10,8 +10,8 @@
 //! - States are updated in place, the last first (a state's inputs are itself and the `band` before it),
 //!   and only the states that can be non-zero after the frame are visited (densities included).
 //! - A state with only linear inputs costs `band + 1` multiply-adds and one `exp`; one with only ln-kept
-//!   inputs a log-sum-exp of `band + 1` terms (no `exp` when they are 24 nats apart); mixed ones, the
-//!   boundary of the two, go out of line.
+//!   inputs a log-sum-exp of `band + 1` terms (no `exp` when they are 24 nats apart); the boundary of the
+//!   two (one linear input, one ln-kept) is inline for band 1, out of line otherwise.
 //! - A linear value below `MIN_VALUE` is kept as its ln, so every linear product of the next frame is a
 //!   normal f32 (`MIN_VALUE * MIN_LINEAR_TRANSITION` > 1.2e-38); an ln-kept one above e^-58 is linear
 //!   again.
@@ -23,7 +23,7 @@ use marionette_protocol::table::MAX_STATES;
 
 use crate::arrays::{Arrays, Scratch};
 use crate::banded::{
-    exact_frame, settle, LogSum, LN_LEFT_OUT, LN_NEGLIGIBLE_INPUT, MIN_LINEAR_TRANSITION,
+    exact_frame, settle, LogSum, LN_LEFT_OUT, LN_NEGLIGIBLE_INPUT, LN_SKIP, MIN_LINEAR_TRANSITION,
 };
 use crate::forward::{Forward, ZERO_TRANSITION_LOG};
 use crate::kernels::{log_densities, log_sum_exp, MAX_QUADRATIC};
@@ -93,18 +93,42 @@ pub(crate) fn chain_step<const B: usize, const TINY: bool>(
             product(lin, z)
         } else if linear & window == 0 {
             // ln-kept (or zero) inputs only.
-            let mut kept = LogSum::EMPTY;
-            for k in 0..=B {
-                if k <= j && logs & (1 << (j - k)) != 0 {
-                    kept.push(f.alpha[j - k] + a.log_trans[(j - k) * n + j]);
+            let l = if B == 1 {
+                let d = j * n + j;
+                let own = if logs & bit != 0 {
+                    f.alpha[j] + a.log_trans[d]
+                } else {
+                    f32::NEG_INFINITY
+                };
+                let behind = if j >= 1 && logs & (bit >> 1) != 0 {
+                    f.alpha[j - 1] + a.log_trans[d - n]
+                } else {
+                    f32::NEG_INFINITY
+                };
+                log_add(own, behind)
+            } else {
+                let mut kept = LogSum::EMPTY;
+                for k in 0..=B {
+                    if k <= j && logs & (1 << (j - k)) != 0 {
+                        kept.push(f.alpha[j - k] + a.log_trans[(j - k) * n + j]);
+                    }
                 }
-            }
-            let l = kept.value() + z;
+                kept.value()
+            } + z;
             if l > LN_BACK {
                 (exp(l), f32::NEG_INFINITY)
             } else {
                 (0.0, l)
             }
+        } else if B == 1 && !TINY {
+            // One linear input and one ln-kept (the boundary between the two).
+            let d = j * n + j;
+            let (lin, l_in) = if linear & bit != 0 {
+                (f.alpha[j] * a.trans[d], f.alpha[j - 1] + a.log_trans[d - n])
+            } else {
+                (f.alpha[j - 1] * a.trans[d - n], f.alpha[j] + a.log_trans[d])
+            };
+            boundary(lin, l_in, z)
         } else {
             mixed::<B>(a, f, n, j, z)
         };
@@ -161,8 +185,15 @@ fn product(lin: f32, z: f32) -> (f32, f32) {
     if p >= MIN_VALUE {
         (p, f32::NEG_INFINITY)
     } else {
-        (0.0, ln(lin) + z)
+        (0.0, ln_of(lin) + z)
     }
+}
+
+/// `ln lin`, out of line: a product below `MIN_VALUE` is rare.
+#[cold]
+#[inline(never)]
+fn ln_of(lin: f32) -> f32 {
+    ln(lin)
 }
 
 /// A state with both linear and ln-kept inputs (the boundary between the two), or with a tiny transition
@@ -185,26 +216,44 @@ fn mixed<const B: usize>(a: &Arrays<'_>, f: &Forward, n: usize, j: usize, z: f32
         }
     }
     let l_in = kept.value();
+    if l_in == f32::NEG_INFINITY {
+        return if lin == 0.0 {
+            (0.0, f32::NEG_INFINITY)
+        } else {
+            product(lin, z)
+        };
+    }
+    boundary(lin, l_in, z)
+}
+
+/// A state whose inputs sum to `lin` (linear) and `e^l_in` (ln-kept): its linear product, or `(0, ln
+/// value)`.
+#[inline(always)]
+fn boundary(lin: f32, l_in: f32, z: f32) -> (f32, f32) {
     if lin == 0.0 {
-        // The linear inputs' transitions are zeros or tiny (and `-inf` for none at all).
+        // The linear inputs' transitions are zeros or tiny.
         return (0.0, l_in + z);
     }
-    if l_in == f32::NEG_INFINITY {
-        return product(lin, z);
-    }
     if l_in >= LN_NEGLIGIBLE_INPUT {
-        lin += exp(l_in);
+        product(lin + exp(l_in), z)
     } else if lin < MIN_VALUE {
-        let l_lin = ln(lin);
-        let (hi, lo) = if l_lin > l_in {
-            (l_lin, l_in)
-        } else {
-            (l_in, l_lin)
-        };
-        return (0.0, hi + ln(1.0 + exp(lo - hi)) + z);
+        (0.0, log_add(ln(lin), l_in) + z)
+    } else {
+        // The ln-kept inputs are below 1.6e-11 of the linear ones: negligible.
+        product(lin, z)
     }
-    // Otherwise the ln-kept inputs are below 1.6e-11 of the linear ones: negligible.
-    product(lin, z)
+}
+
+/// `ln(e^a + e^b)`, skipping the smaller when it is more than `LN_SKIP` below (`-inf` for two `-inf`).
+#[inline(always)]
+fn log_add(a: f32, b: f32) -> f32 {
+    let (hi, lo) = if a >= b { (a, b) } else { (b, a) };
+    let d = lo - hi;
+    if d > -LN_SKIP {
+        hi + ln(1.0 + exp(d))
+    } else {
+        hi
+    }
 }
 
 /// The frame's values (state `j` is `v_j e^(log P - ln C + top)`, linear or ln-kept by the new bits)
