@@ -2,13 +2,13 @@
 # Measures `marionette web` with a person at the page (headless Chromium driven by
 # tests/python/browser_session.py, as in the browser test): the time from pen-up to the robot's guess on the
 # page (on the page's clock: its pen-up handler to the guess's arrival) with the device holding 64 models
-# (a memory taught from data/dollar1/classes.jsonl first, with the oracle), and how early in a stroke the
+# (320 demonstrations of data/dollar1/classes.jsonl taught first with the oracle: WM 17 + LTM 47 = 64), and how early in a stroke the
 # device's guess settles on its final answer (median fraction of the stroke; the device reports after every
 # frame here). Draws held-out demonstrations of the same file. Prints figures; asserts nothing.
 # Usage: bench/web_latency.sh [TAUGHT_DEMOS] [DRAWN_DEMOS] (NO_BUILD=1: use the binaries already in target/release)
 set -euo pipefail
 cd "$(dirname "$0")/.."
-taught=${1:-200}
+taught=${1:-320}
 drawn=${2:-30}
 [ -n "${NO_BUILD:-}" ] || cargo build --release -q -p marionette-cli -p marionette-hil-sim
 py=${MARIONETTE_PYTHON:-$(./scripts/python-env.sh | tail -n 1)}
