@@ -13,7 +13,7 @@ use marionette_host::motor::babble::observe;
 use marionette_host::motor::camera::CameraClient;
 use marionette_host::motor::device_body::DeviceBody;
 use marionette_host::motor::perform::{
-    concept_hmm, learn_program, paths_svg, perceive, perform, PlanConfig,
+    concept_hmm, learn_program, paths_svg, perceive, perform, recognised_by, PlanConfig, Start,
 };
 use marionette_host::motor::CHANNELS;
 
@@ -37,7 +37,8 @@ pub struct BabbleArgs {
     /// Temporary goals along the path (fewer: a coarser inverse model, quicker babbling).
     #[arg(long, default_value_t = PlanConfig::default().goals)]
     goals: usize,
-    /// Practice rounds after babbling (each plays the program and re-aims it; 0: none).
+    /// Practice rounds after babbling, at most (each plays the program and re-aims it; 0: none); practice
+    /// stops once a play is recognised as the concept and close to its target.
     #[arg(long, default_value_t = PlanConfig::default().rehearsals)]
     rehearsals: usize,
     /// The device's clock runs this many times faster than real time (`hil-sim --speed`).
@@ -126,11 +127,25 @@ pub fn run_babble(a: &BabbleArgs) -> Result<()> {
         let wall = Instant::now();
         let centre = observe(&mut body, rest, cfg.babble.rate_hz)?;
         let mut known = std::mem::take(&mut memory.motor.body);
-        let learned = learn_program(&mut body, id, &hmm, rest, centre, &mut known, &cfg);
+        let learner = Learner {
+            memory: memory.clone(),
+        };
+        let learned = learn_program(
+            &mut body,
+            id,
+            &hmm,
+            Start {
+                pose: rest,
+                seen: centre,
+            },
+            &mut known,
+            &cfg,
+            &recognised_by(&learner, id),
+        );
         memory.motor.body = known;
         let (program, report) = learned?;
         println!(
-            "{name}: {} goals known, {} probes; babbling {} perturbation steps in {} batches, {}/{} goals within {} px, {:.0} s of playing; {} practice rounds {:.0} s; {:.1} s in all; program {} keyframes at {} Hz",
+            "{name}: {} goals known, {} probes; babbling {} perturbation steps in {} batches, {}/{} goals within {} px, {:.0} s of playing; {} practice rounds {:.0} s; {:.1} s in all; program {} keyframes in {:.1} s",
             report.known_goals,
             report.probes,
             report.steps,
@@ -139,11 +154,11 @@ pub fn run_babble(a: &BabbleArgs) -> Result<()> {
             report.goal_errors.len(),
             cfg.babble.tolerance_px,
             report.body_seconds,
-            cfg.rehearsals,
+            report.practice_rounds,
             report.rehearsal_seconds,
             wall.elapsed().as_secs_f64(),
             program.keyframes.len(),
-            program.rate_hz
+            program.duration().as_secs_f64()
         );
         memory.motor.set(program);
         // Saved after each concept: an interrupted run keeps what it learned.

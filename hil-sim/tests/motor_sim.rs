@@ -11,7 +11,8 @@ use marionette_host::learner::{Learner, LearnerConfig, OracleTeacher};
 use marionette_host::motor::babble::{babble, observe, BabbleConfig};
 use marionette_host::motor::body_model::BodyModel;
 use marionette_host::motor::perform::{
-    concept_hmm, learn_program, perceive, perform, target_path, BodyMode, PlanConfig,
+    concept_hmm, learn_program, perceive, perform, recognised_by, target_path, BodyMode,
+    PlanConfig, Start,
 };
 use marionette_host::motor::{Body, Frame, MotorError, Pose, CHANNELS};
 use marionette_protocol::table::{motor_table, MotorTable, ProgramSpec};
@@ -55,19 +56,23 @@ impl Body for SimBody {
     fn play(
         &mut self,
         keyframes: &[Pose],
-        rate_hz: u16,
+        durations_ms: &[u16],
         tail_ms: f64,
     ) -> Result<Vec<Frame>, MotorError> {
+        let mut timing = durations_ms.to_vec();
+        if let Some(last) = timing.last_mut() {
+            *last = 0;
+        }
         let table = motor_table(&[ProgramSpec {
             concept_id: 1,
-            timing: marionette_protocol::table::Timing::from_rate_hz(rate_hz),
+            timing: marionette_protocol::table::Timing::PerKeyframe(&timing),
             keyframes,
         }])
         .map_err(MotorError::Table)?;
         let table = MotorTable::parse(&table).map_err(MotorError::Table)?;
         let start = self.now_us;
-        let end =
-            start + ((keyframes.len() - 1) as f64 * 1e6 / rate_hz as f64 + tail_ms * 1000.0) as u64;
+        let length_ms: f64 = timing.iter().map(|&d| d as f64).sum();
+        let end = start + ((length_ms + tail_ms) * 1000.0) as u64;
         self.player.play(1, start);
         let frame_us = 1e6 / self.plant.config().camera.fps;
         let mut frames = Vec::new();
@@ -177,8 +182,19 @@ fn figures_on_the_relational_set() {
             let centre = observe(&mut body, rest, 8).unwrap();
             let wall = std::time::Instant::now();
             let mut known = BodyModel::default();
-            let (program, report) =
-                learn_program(&mut body, concept.id, &hmm, rest, centre, &mut known, &cfg).unwrap();
+            let (program, report) = learn_program(
+                &mut body,
+                concept.id,
+                &hmm,
+                Start {
+                    pose: rest,
+                    seen: centre,
+                },
+                &mut known,
+                &cfg,
+                &recognised_by(&learner, concept.id),
+            )
+            .unwrap();
             let babble_wall = wall.elapsed().as_secs_f64();
             let mut errors = Vec::new();
             let mut guesses = Vec::new();
@@ -194,7 +210,7 @@ fn figures_on_the_relational_set() {
             worst = worst.max(max);
             best = errors.iter().copied().fold(best, f64::min);
             println!(
-                "seeds +{offset:<3} {:>10}: rms_error_fraction max {:.3} mean {:.3}; recognised as {:?}; babbling {} steps, {} batches, {}/{} goals, {:.0} s robot time, practice {:.0} s ({:.1} s wall); {} keyframes at {} Hz",
+                "seeds +{offset:<3} {:>10}: rms_error_fraction max {:.3} mean {:.3}; recognised as {:?}; babbling {} steps, {} batches, {}/{} goals, {:.0} s robot time, practice {:.0} s ({:.1} s wall); {} keyframes in {:.1} s",
                 concept.name,
                 max,
                 errors.iter().sum::<f64>() / 5.0,
@@ -207,7 +223,7 @@ fn figures_on_the_relational_set() {
                 report.rehearsal_seconds,
                 babble_wall,
                 program.keyframes.len(),
-                program.rate_hz
+                program.duration().as_secs_f64()
             );
         }
         println!("seeds +{offset}: self-recognition {recognised}/{total}");
@@ -270,8 +286,19 @@ fn run_mode(learner: &Learner, mode: BodyMode, seed: u64) -> ModeFigures {
     for concept in &learner.memory.concepts {
         let hmm = concept_hmm(&learner.memory, concept.id).unwrap().clone();
         let centre = observe(&mut body, rest, 8).unwrap();
-        let (program, report) =
-            learn_program(&mut body, concept.id, &hmm, rest, centre, &mut known, &cfg).unwrap();
+        let (program, report) = learn_program(
+            &mut body,
+            concept.id,
+            &hmm,
+            Start {
+                pose: rest,
+                seen: centre,
+            },
+            &mut known,
+            &cfg,
+            &recognised_by(learner, concept.id),
+        )
+        .unwrap();
         let robot = report.body_seconds + report.rehearsal_seconds;
         figures.robot_seconds.push(robot);
         let mut guesses = Vec::new();
@@ -286,7 +313,7 @@ fn run_mode(learner: &Learner, mode: BodyMode, seed: u64) -> ModeFigures {
         }
         figures.worst_rms = figures.worst_rms.max(worst);
         println!(
-            "{mode:?} {:>16}: {:.0} s robot time (babbling {:.0} s: {} goals known, {} probes, {} steps in {} batches, {}/{} goals; practice {:.0} s); program {} keyframes at {} Hz; rms_error_fraction max {:.3}; recognised as {:?}; body model {} pairs",
+            "{mode:?} {:>16}: {:.0} s robot time (babbling {:.0} s: {} goals known, {} probes, {} steps in {} batches, {}/{} goals; practice {:.0} s, {} rounds); program {} keyframes in {:.1} s; rms_error_fraction max {:.3}; recognised as {:?}; body model {} pairs",
             concept.name,
             robot,
             report.body_seconds,
@@ -297,8 +324,9 @@ fn run_mode(learner: &Learner, mode: BodyMode, seed: u64) -> ModeFigures {
             report.reached,
             report.goal_errors.len(),
             report.rehearsal_seconds,
+            report.practice_rounds,
             program.keyframes.len(),
-            program.rate_hz,
+            program.duration().as_secs_f64(),
             worst,
             guesses,
             known.pairs.len(),

@@ -15,7 +15,7 @@ use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal};
 use serde::{Deserialize, Serialize};
 
-use super::{dist, mean_position, Body, Frame, MotorError, Pose, CHANNELS};
+use super::{dist, mean_position, uniform_ms, Body, Frame, MotorError, Pose, CHANNELS};
 
 /// Babbling settings.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -86,6 +86,8 @@ pub struct BabbleReport {
     pub body_seconds: f64,
     /// Robot time spent practising the program made from it (see `perform::learn_program`), seconds.
     pub rehearsal_seconds: f64,
+    /// Practice rounds (re-aims) it took.
+    pub practice_rounds: usize,
     /// Goals a known pose reached before any babbling for them (see `body_model`).
     pub known_goals: usize,
     /// Poses of the inverse model of what was known, tried before babbling (in `pairs` and
@@ -95,8 +97,9 @@ pub struct BabbleReport {
 
 /// Where the hand is under `pose` (held for a second).
 pub fn observe(body: &mut impl Body, pose: Pose, rate_hz: u16) -> Result<[f64; 2], MotorError> {
-    let frames = body.play(&[pose; 3], rate_hz.min(2), 0.0)?;
-    let end = 2000.0 / rate_hz.min(2) as f64;
+    let timing = uniform_ms(3, rate_hz.min(2));
+    let frames = body.play(&[pose; 3], &timing, 0.0)?;
+    let end = timing.iter().map(|&d| d as f64).sum::<f64>();
     mean_position(&frames, end - 150.0, end + 1.0).ok_or_else(|| MotorError::Camera {
         path: "(body)".into(),
         why: "no camera frame while holding a pose".into(),
@@ -134,7 +137,7 @@ pub fn play_poses(
         ends.push(keyframes.len() - 1);
         last = *p;
     }
-    let period = 1000.0 / rate_hz as f64;
+    let period = uniform_ms(2, rate_hz)[0] as f64;
     let mut played_keyframes = 0;
     let mut attempt = 0;
     loop {
@@ -144,7 +147,7 @@ pub fn play_poses(
         played.extend_from_slice(&keyframes);
         played_keyframes += played.len();
         let frames: Vec<Frame> = body
-            .play(&played, rate_hz, 20.0)?
+            .play(&played, &uniform_ms(played.len(), rate_hz), 20.0)?
             .into_iter()
             .map(|f| Frame {
                 t_ms: f.t_ms - lead as f64 * period,
@@ -165,7 +168,7 @@ pub fn play_poses(
             .collect::<Result<Vec<_>, _>>();
         match seen {
             Ok(seen) => {
-                return Ok((seen, played_keyframes as f64 / rate_hz as f64 + 0.02));
+                return Ok((seen, played_keyframes as f64 * period / 1000.0 + 0.02));
             }
             // A hole in the camera's record (its frames were late to the host on a busy machine).
             Err(_) if attempt < CAMERA_HOLE_RETRIES => attempt += 1,
@@ -239,6 +242,7 @@ pub fn babble(
         goal_errors: Vec::new(),
         body_seconds: 1.0,
         rehearsal_seconds: 0.0,
+        practice_rounds: 0,
         known_goals: 0,
         probes: 0,
     };

@@ -83,19 +83,25 @@ impl<T: Transport> Body for DeviceBody<'_, T> {
     /// Plays the program; when a feed of the watchdog may have come too late, what the camera saw is
     /// thrown away and the program played again (at most [`LATE_FEED_RETRIES`] times, each after a
     /// [`LATE_FEED_PAUSE`] times the attempt; then the error), after a second holding its first pose,
-    /// whatever the servos did meanwhile.
+    /// whatever the servos did meanwhile. The program goes to the device with its per-keyframe durations.
     fn play(
         &mut self,
         keyframes: &[Pose],
-        rate_hz: u16,
+        durations_ms: &[u16],
         tail_ms: f64,
     ) -> Result<Vec<Frame>, MotorError> {
         let mut attempt = 0;
         loop {
-            let lead = if attempt == 0 { 0 } else { rate_hz as usize };
-            let mut played = vec![keyframes[0]; lead];
+            // Played again: a second holding the first pose first, wherever the servos were left.
+            let lead_ms = if attempt == 0 { 0 } else { 1000 };
+            let (mut played, mut timing) = (Vec::new(), Vec::new());
+            if lead_ms > 0 {
+                played.push(keyframes[0]);
+                timing.push(lead_ms);
+            }
             played.extend_from_slice(keyframes);
-            match self.play_once(&played, rate_hz, tail_ms) {
+            timing.extend_from_slice(durations_ms);
+            match self.play_once(&played, &timing, tail_ms) {
                 Err(MotorError::Watchdog { .. }) if attempt < LATE_FEED_RETRIES => {
                     self.late_feeds += 1;
                     attempt += 1;
@@ -103,7 +109,7 @@ impl<T: Transport> Body for DeviceBody<'_, T> {
                 }
                 Err(e) => return Err(e),
                 Ok(frames) => {
-                    let shift = lead as f64 * 1000.0 / rate_hz as f64;
+                    let shift = lead_ms as f64;
                     return Ok(frames
                         .into_iter()
                         .map(|f| Frame {
@@ -132,12 +138,16 @@ impl<'a, T: Transport> DeviceBody<'a, T> {
     fn play_once(
         &mut self,
         keyframes: &[Pose],
-        rate_hz: u16,
+        durations_ms: &[u16],
         tail_ms: f64,
     ) -> Result<Vec<Frame>, MotorError> {
+        let mut timing = durations_ms.to_vec();
+        if let Some(last) = timing.last_mut() {
+            *last = 0;
+        }
         let table = motor_table(&[ProgramSpec {
             concept_id: SCRATCH_ID,
-            timing: marionette_protocol::table::Timing::from_rate_hz(rate_hz),
+            timing: marionette_protocol::table::Timing::PerKeyframe(&timing),
             keyframes,
         }])
         .map_err(MotorError::Table)?;
@@ -145,7 +155,7 @@ impl<'a, T: Transport> DeviceBody<'a, T> {
         let mut fed = self.sent_now();
         let start = fed.wall;
         self.client.play(SCRATCH_ID)?;
-        let length_ms = (keyframes.len() - 1) as f64 * 1000.0 / rate_hz as f64 + tail_ms;
+        let length_ms = timing.iter().map(|&d| d as f64).sum::<f64>() + tail_ms;
         let speed = self.speed.max(1e-3);
         // The camera's time at `start`, estimated from the frame that arrived quickest: the device's
         // clock runs at most `speed` times the host's, so every frame bounds it from below.

@@ -81,13 +81,14 @@ pub enum MotorError {
 
 /// The robot's body as the motor system sees it: plays servo keyframes open loop, watching the camera.
 pub trait Body {
-    /// Plays `keyframes` at `rate_hz` keyframes a second (the device interpolates between them and applies
+    /// Plays `keyframes`, keyframe `k` reached `durations_ms[k - 1]` ms after keyframe `k - 1` (as many
+    /// durations as keyframes, the last one's ignored; the device interpolates between them and applies
     /// its own limits), and returns the camera frames from the start until `tail_ms` after the last
     /// keyframe. The body then holds the last keyframe.
     fn play(
         &mut self,
         keyframes: &[Pose],
-        rate_hz: u16,
+        durations_ms: &[u16],
         tail_ms: f64,
     ) -> Result<Vec<Frame>, MotorError>;
 
@@ -119,17 +120,46 @@ pub enum BabbleStep {
     },
 }
 
+/// Per keyframe the milliseconds to the next one at `rate_hz` keyframes a second (the last: 0), as the
+/// motor table's uniform timing plays them.
+pub fn uniform_ms(keyframes: usize, rate_hz: u16) -> Vec<u16> {
+    let ms = (1000 / rate_hz.max(1)).max(1);
+    let mut d = vec![ms; keyframes];
+    if let Some(last) = d.last_mut() {
+        *last = 0;
+    }
+    d
+}
+
+/// When each keyframe is reached, ms from the first, given the durations to the next one.
+pub fn keyframe_times_ms(durations_ms: &[u16]) -> Vec<f64> {
+    let mut t = 0.0;
+    durations_ms
+        .iter()
+        .map(|&d| {
+            let at = t;
+            t += d as f64;
+            at
+        })
+        .collect()
+}
+
 /// A concept's motor program: what the device plays to perform it, and the frame it was planned in.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct MotorProgram {
     /// The concept.
     pub concept: ConceptId,
-    /// Keyframes a second.
+    /// Keyframes a second when `durations_ms` is empty (programs made before durations were planned per
+    /// segment); otherwise the rate of the segments no servo step slows down.
     pub rate_hz: u16,
     /// Keyframes held at the start while the hand gets to the first pose.
     pub lead_in: usize,
     /// Pulse widths.
     pub keyframes: Vec<Pose>,
+    /// Per keyframe the milliseconds to the next one (the last: 0), as planned segment by segment; empty
+    /// in programs made before (they play at `rate_hz`).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub durations_ms: Vec<u16>,
     /// Camera pixels = `offset + scale · trajectory` (trajectory in the demonstrations' frame).
     pub scale: f64,
     /// See `scale`.
@@ -187,14 +217,20 @@ pub fn dist(a: [f64; 2], b: [f64; 2]) -> f64 {
     ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2)).sqrt()
 }
 
-/// The device's motor table for every program in `motor` (concept ids as the device's program ids).
+/// The device's motor table for every program in `motor` (concept ids as the device's program ids): each
+/// with its planned per-keyframe durations, or uniform at its rate when it has none.
 pub fn motor_table_for(motor: &MotorMemory) -> Result<Vec<u8>, MotorError> {
+    use marionette_protocol::table::Timing;
     let specs: Vec<marionette_protocol::table::ProgramSpec<'_>> = motor
         .programs
         .iter()
         .map(|p| marionette_protocol::table::ProgramSpec {
             concept_id: p.concept as u16,
-            timing: marionette_protocol::table::Timing::from_rate_hz(p.rate_hz),
+            timing: if p.durations_ms.len() != p.keyframes.len() {
+                Timing::from_rate_hz(p.rate_hz)
+            } else {
+                Timing::PerKeyframe(&p.durations_ms)
+            },
             keyframes: &p.keyframes,
         })
         .collect();
@@ -202,10 +238,22 @@ pub fn motor_table_for(motor: &MotorMemory) -> Result<Vec<u8>, MotorError> {
 }
 
 impl MotorProgram {
+    /// Per keyframe the milliseconds to the next one, as the device plays them.
+    pub fn timing_ms(&self) -> Vec<u16> {
+        if self.durations_ms.len() == self.keyframes.len() {
+            let mut d = self.durations_ms.clone();
+            if let Some(last) = d.last_mut() {
+                *last = 0;
+            }
+            d
+        } else {
+            uniform_ms(self.keyframes.len(), self.rate_hz)
+        }
+    }
+
     /// How long the device takes to play it.
     pub fn duration(&self) -> std::time::Duration {
-        std::time::Duration::from_secs_f64(
-            self.keyframes.len().saturating_sub(1) as f64 / self.rate_hz.max(1) as f64,
-        )
+        let ms: u64 = self.timing_ms().iter().map(|&d| d as u64).sum();
+        std::time::Duration::from_millis(ms)
     }
 }

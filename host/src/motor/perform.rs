@@ -11,7 +11,7 @@ use super::mlp::{Mlp, TrainConfig};
 use super::{Body, Frame, MotorError, MotorProgram, Pose, CHANNELS};
 use crate::data::features::{bounds, displacements};
 use crate::hmm::{GaussianHmm, Sequence};
-use crate::learner::{ConceptId, Memory, ModelKind};
+use crate::learner::{ConceptId, Learner, Memory, ModelKind};
 
 /// Planning settings.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -33,10 +33,14 @@ pub struct PlanConfig {
     /// Goals babbling adds past each end of the path, this far beyond it along the path's direction
     /// there (pixels), so that the inverse model interpolates at the ends instead of extrapolating.
     pub beyond_ends_px: f64,
-    /// Practice rounds after babbling: each plays the program and re-aims every point by where the hand
-    /// missed it; the re-aimed program is played once more at the end, and the one that played best is
-    /// kept (so `rehearsals + 1` plays; none with 0).
+    /// Practice rounds after babbling, at most: each plays the program and re-aims every point by where
+    /// the hand missed it; the re-aimed program is played once more at the end, and the one that played
+    /// best is kept (recognised as its concept first, then the smaller error; at most `rehearsals + 1`
+    /// plays; none with 0). Practice stops early once a play is recognised with an error of at most
+    /// `practised_rms`.
     pub rehearsals: usize,
+    /// See `rehearsals`: an rms_error_fraction this small, recognised, needs no more practice.
+    pub practised_rms: f64,
     /// How much of the miss a practice round re-aims by.
     pub rehearsal_gain: f64,
     /// Whether a concept's babbling starts from what the robot knows of its body.
@@ -73,7 +77,8 @@ impl Default for PlanConfig {
             train: TrainConfig::default(),
             babble: BabbleConfig::default(),
             beyond_ends_px: 6.0,
-            rehearsals: 3,
+            rehearsals: 5,
+            practised_rms: 0.012,
             rehearsal_gain: 0.8,
             body: BodyMode::Growing,
             known_radius_px: 10.0,
@@ -216,18 +221,60 @@ fn seeds_from(
     })
 }
 
-/// Babbles along a concept's path (from `start`, whose image is `centre`), trains the inverse model,
-/// makes the program and practises it. With [`BodyMode::Growing`] babbling starts from `known` (the
-/// memory's body model, forgotten when `centre` has moved) and every pose tried is added to it.
+/// The shortest segment of a program of `keyframes` poses: the gesture lasts at least `min_seconds`
+/// (ms, 20 to 1000: a servo frame at least, a second at most).
+fn base_segment_ms(keyframes: usize, cfg: &PlanConfig) -> u16 {
+    (cfg.min_seconds * 1000.0 / keyframes.saturating_sub(1).max(1) as f64)
+        .ceil()
+        .clamp(20.0, 1000.0) as u16
+}
+
+/// Per pose the milliseconds to the next one (the last: 0): `base_ms`, or longer where a servo's step to
+/// the next pose needs more at `max_rate_us_per_s` (the player's slew limit, 1000 µs a second, is well
+/// above it), so one large step slows its own segment and not the whole gesture.
+pub fn segment_durations_ms(poses: &[Pose], base_ms: u16, cfg: &PlanConfig) -> Vec<u16> {
+    let mut d: Vec<u16> = poses
+        .windows(2)
+        .map(|w| {
+            let step = (0..CHANNELS)
+                .map(|c| w[0][c].abs_diff(w[1][c]))
+                .max()
+                .unwrap_or(0) as f64;
+            let by_speed = (step * 1000.0 / cfg.max_rate_us_per_s.max(1.0)).ceil();
+            by_speed.clamp(base_ms as f64, 60_000.0) as u16
+        })
+        .collect();
+    d.push(0);
+    d
+}
+
+/// Where babbling starts: the pose the body holds, and where the camera sees the hand under it.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Start {
+    /// The pose.
+    pub pose: Pose,
+    /// Its camera position, pixels (the target is fitted around it).
+    pub seen: [f64; 2],
+}
+
+/// Babbles along a concept's path (from `start`), trains the inverse model, makes the program and
+/// practises it until `recognised` (whether the learner sees the concept in a performed path, in the
+/// demonstrations' frame: see [`recognised_by`]) holds for a close enough play. With
+/// [`BodyMode::Growing`] babbling starts from `known` (the memory's body model, forgotten when the start
+/// is seen elsewhere than when it was learned) and every pose tried is added to it.
 pub fn learn_program(
     body: &mut impl Body,
     concept: ConceptId,
     hmm: &GaussianHmm,
-    start: Pose,
-    centre: [f64; 2],
+    start: Start,
     known: &mut BodyModel,
     cfg: &PlanConfig,
+    recognised: &dyn Fn(&[[f64; 2]]) -> bool,
 ) -> Result<(MotorProgram, BabbleReport), MotorError> {
+    let Start {
+        pose: start,
+        seen: centre,
+    } = start;
     let path = target_path(hmm);
     let (scale, offset) = fit(&path, centre, cfg.size_px);
     let px: Vec<[f64; 2]> = path
@@ -268,25 +315,19 @@ pub fn learn_program(
     let inverse = train_inverse(&training, &cfg.train);
     let pose_of = |p: &[f64; 2]| pose_of(&inverse, p, &cfg.babble);
     let poses: Vec<Pose> = px.iter().map(pose_of).collect();
-    // As fast as the servos comfortably follow, but no faster than `min_seconds` allows.
-    let biggest = poses
-        .windows(2)
-        .flat_map(|w| (0..CHANNELS).map(move |c| w[0][c].abs_diff(w[1][c])))
-        .max()
-        .unwrap_or(0)
-        .max(1) as f64;
-    let by_speed = cfg.max_rate_us_per_s / biggest;
-    let by_time = (poses.len() - 1) as f64 / cfg.min_seconds;
-    let rate_hz = by_speed.min(by_time).floor().clamp(1.0, 200.0) as u16;
-    let lead_in = (cfg.lead_in_seconds * rate_hz as f64).ceil() as usize;
+    let lead_ms = (cfg.lead_in_seconds * 1000.0).round().clamp(0.0, 60_000.0) as u16;
+    let base_ms = base_segment_ms(poses.len(), cfg);
     let program_for = |poses: &[Pose]| {
-        let mut keyframes = vec![poses[0]; lead_in];
+        let mut keyframes = vec![poses[0]];
         keyframes.extend(poses);
+        let mut durations_ms = vec![lead_ms.max(1)];
+        durations_ms.extend(segment_durations_ms(poses, base_ms, cfg));
         MotorProgram {
             concept,
-            rate_hz,
-            lead_in,
+            rate_hz: (1000.0 / base_ms as f64).round().max(1.0) as u16,
+            lead_in: 1,
             keyframes,
+            durations_ms,
             scale,
             offset,
             inverse: inverse.clone(),
@@ -301,7 +342,9 @@ pub fn learn_program(
         return Ok((program, report));
     }
     let mut aims = px.clone();
-    let mut best: Option<(f64, MotorProgram)> = None;
+    // The best so far: recognised as the concept before not, then the smaller error.
+    let mut best: Option<((bool, f64), MotorProgram)> = None;
+    let better = |a: (bool, f64), b: (bool, f64)| (a.0 && !b.0) || (a.0 == b.0 && a.1 < b.1);
     for round in 0..=cfg.rehearsals {
         let p = perform_path(body, &program, &path)?;
         report.rehearsal_seconds += program.duration().as_secs_f64() + 0.4;
@@ -309,10 +352,14 @@ pub fn learn_program(
             done: round + 1,
             rounds: cfg.rehearsals + 1,
         });
-        if best.as_ref().is_none_or(|b| p.rms_error_fraction < b.0) {
-            best = Some((p.rms_error_fraction, program.clone()));
+        let score = (recognised(&p.performed), p.rms_error_fraction);
+        report.practice_rounds = round;
+        if best.as_ref().is_none_or(|b| better(score, b.0)) {
+            best = Some((score, program.clone()));
         }
-        if round == cfg.rehearsals {
+        // Practised enough: the learner sees the concept in it, and it is close enough that the
+        // camera's noise on another play does not change that.
+        if round == cfg.rehearsals || (score.0 && score.1 <= cfg.practised_rms) {
             break;
         }
         for ((aim, want), seen) in aims.iter_mut().zip(&px).zip(&p.performed) {
@@ -324,6 +371,12 @@ pub fn learn_program(
     }
     let program = best.expect("at least one performance").1;
     Ok((program, report))
+}
+
+/// Whether `learner` recognises a performed path (the demonstrations' frame) as `concept`, seeing it as it
+/// sees a demonstration ([`perceive`]).
+pub fn recognised_by(learner: &Learner, concept: ConceptId) -> impl Fn(&[[f64; 2]]) -> bool + '_ {
+    move |performed| learner.recall(&perceive(performed)).map(|r| r.concept) == Some(concept)
 }
 
 /// A performance: the target and what the camera saw, both in the demonstrations' frame.
@@ -361,17 +414,36 @@ pub fn resample_frames(frames: &[Frame], t0: f64, t1: f64, n: usize) -> Vec<[f64
         .collect()
 }
 
-/// Positions at `n` equal steps of time from `t0` to `t1` (ms), each the mean of the frames within half a
-/// step of it (so the camera's noise averages out over the interval a sample stands for); interpolated
-/// where no frame falls that close.
-pub fn resample_frames_mean(frames: &[Frame], t0: f64, t1: f64, n: usize) -> Vec<[f64; 2]> {
-    let half = (t1 - t0) / (n.max(2) - 1) as f64 / 2.0;
-    resample_frames(frames, t0, t1, n)
-        .into_iter()
-        .enumerate()
-        .map(|(i, p)| {
-            let t = t0 + (t1 - t0) * i as f64 / (n.max(2) - 1) as f64;
-            super::mean_position(frames, t - half, t + half).unwrap_or(p)
+/// `n` times equally spaced in the gesture's keyframe index (`times` of its keyframes), shifted by `lag`:
+/// the keyframes' own times when there are `n` of them.
+fn resample_at(times: &[f64], n: usize, lag: f64) -> Vec<f64> {
+    (0..n)
+        .map(|i| {
+            let s = i as f64 * (times.len().max(2) - 1) as f64 / (n.max(2) - 1) as f64;
+            let k = (s.floor() as usize).min(times.len().saturating_sub(2));
+            let u = s - k as f64;
+            let b = times.get(k + 1).copied().unwrap_or(times[k]);
+            times[k] + u * (b - times[k]) + lag
+        })
+        .collect()
+}
+
+/// Positions at the given times (ms, rising), each the mean of the frames within half the spacing to its
+/// neighbours (the camera's noise averages out over the interval a sample stands for); interpolated where
+/// no frame falls that close.
+pub fn frames_mean_at(frames: &[Frame], times: &[f64]) -> Vec<[f64; 2]> {
+    (0..times.len())
+        .map(|i| {
+            let t = times[i];
+            let before = if i > 0 {
+                t - times[i - 1]
+            } else {
+                f64::INFINITY
+            };
+            let after = times.get(i + 1).map_or(f64::INFINITY, |n| n - t);
+            let half = before.min(after).min(1e6) / 2.0;
+            super::mean_position(frames, t - half, t + half)
+                .unwrap_or_else(|| resample_frames(frames, t, t, 1)[0])
         })
         .collect()
 }
@@ -453,16 +525,18 @@ pub fn perform_path(
     target: &[[f64; 2]],
 ) -> Result<Performance, MotorError> {
     let target = target.to_vec();
-    let period = 1000.0 / program.rate_hz as f64;
-    let frames = body.play(&program.keyframes, program.rate_hz, 400.0)?;
+    let timing = program.timing_ms();
+    let frames = body.play(&program.keyframes, &timing, 400.0)?;
     if frames.len() < 4 {
         return Err(MotorError::Camera {
             path: "(body)".into(),
             why: format!("only {} camera frames during the performance", frames.len()),
         });
     }
-    let t0 = program.lead_in as f64 * period;
-    let t1 = (program.keyframes.len() - 1) as f64 * period;
+    // When each point of the gesture was asked for: its keyframe's time, so segments slowed for a large
+    // step are read back at the pace of the target's frames.
+    let times = super::keyframe_times_ms(&timing);
+    let gesture = &times[program.lead_in.min(times.len() - 1)..];
     let back = |p: [f64; 2]| {
         [
             (p[0] - program.offset[0]) / program.scale,
@@ -472,11 +546,8 @@ pub fn perform_path(
     // The hand follows the commands late (servo slew, string dynamics): align by the lag that fits best.
     let mut best: Option<Performance> = None;
     for lag in (-5..=15).map(|k| k as f64 * 20.0) {
-        let performed: Vec<[f64; 2]> =
-            resample_frames_mean(&frames, t0 + lag, t1 + lag, target.len())
-                .into_iter()
-                .map(back)
-                .collect();
+        let at = resample_at(gesture, target.len(), lag);
+        let performed: Vec<[f64; 2]> = frames_mean_at(&frames, &at).into_iter().map(back).collect();
         let e = rms_error_fraction(&target, &performed);
         if best.as_ref().is_none_or(|b| e < b.rms_error_fraction) {
             best = Some(Performance {

@@ -143,6 +143,7 @@ mod tests {
             rate_hz: 5,
             lead_in: 1,
             keyframes: vec![[us; CHANNELS]; 3],
+            durations_ms: Vec::new(),
             scale: 0.5,
             offset: [300.0, 200.0],
             inverse: Mlp::train(

@@ -352,8 +352,21 @@ impl<T: Transport> Robot for DeviceRobot<T> {
             body.show();
             let centre = observe(&mut body, rest, cfg.babble.rate_hz)?;
             let mut known = std::mem::take(&mut memory.motor.body);
-            let learned =
-                perform::learn_program(&mut body, id, &hmm, rest, centre, &mut known, &cfg);
+            let learner = crate::learner::Learner {
+                memory: memory.clone(),
+            };
+            let learned = perform::learn_program(
+                &mut body,
+                id,
+                &hmm,
+                perform::Start {
+                    pose: rest,
+                    seen: centre,
+                },
+                &mut known,
+                &cfg,
+                &perform::recognised_by(&learner, id),
+            );
             memory.motor.body = known;
             let (program, _) = learned?;
             body.progress.done = true;
@@ -384,12 +397,15 @@ impl<B: crate::motor::Body> crate::motor::Body for Watched<'_, B> {
     fn play(
         &mut self,
         keyframes: &[crate::motor::Pose],
-        rate_hz: u16,
+        durations_ms: &[u16],
         tail_ms: f64,
     ) -> Result<Vec<crate::motor::Frame>, crate::motor::MotorError> {
-        let frames = self.body.play(keyframes, rate_hz, tail_ms)?;
-        self.progress.robot_seconds +=
-            (keyframes.len().saturating_sub(1) as f64 / rate_hz.max(1) as f64) + tail_ms / 1000.0;
+        let frames = self.body.play(keyframes, durations_ms, tail_ms)?;
+        let gesture_ms: f64 = durations_ms[..durations_ms.len().saturating_sub(1)]
+            .iter()
+            .map(|&d| d as f64)
+            .sum();
+        self.progress.robot_seconds += (gesture_ms + tail_ms) / 1000.0;
         Ok(frames)
     }
 

@@ -13,7 +13,8 @@ use crate::motor::babble::observe;
 use crate::motor::camera::CameraClient;
 use crate::motor::device_body::DeviceBody;
 use crate::motor::perform::{
-    concept_hmm, learn_program, paths_svg, perceive, perform, Performance, PlanConfig,
+    concept_hmm, learn_program, paths_svg, perceive, perform, recognised_by, Performance,
+    PlanConfig, Start,
 };
 use crate::motor::{MotorError, Pose, CHANNELS};
 use crate::teach::DeviceRobot;
@@ -58,8 +59,8 @@ pub struct PerformanceReport {
     pub goals: usize,
     /// Keyframes of the program.
     pub keyframes: usize,
-    /// Its keyframes a second.
-    pub rate_hz: u16,
+    /// How long the program plays, seconds (its lead-in included).
+    pub program_seconds: f64,
     /// Wall time of babbling, practice and the performance, seconds.
     pub wall_seconds: f64,
     /// Programs played again because a feed of the device's watchdog may have come too late (the host
@@ -117,7 +118,21 @@ pub fn run<T: Transport>(
             let mut body = DeviceBody::new(&mut robot.client, camera, cfg.speed);
             let centre = observe(&mut body, REST, cfg.plan.babble.rate_hz).map_err(motor(name))?;
             let mut known = std::mem::take(&mut memory.motor.body);
-            let learned = learn_program(&mut body, *id, &hmm, REST, centre, &mut known, &cfg.plan);
+            let learner = Learner {
+                memory: memory.clone(),
+            };
+            let learned = learn_program(
+                &mut body,
+                *id,
+                &hmm,
+                Start {
+                    pose: REST,
+                    seen: centre,
+                },
+                &mut known,
+                &cfg.plan,
+                &recognised_by(&learner, *id),
+            );
             memory.motor.body = known;
             let late = body.late_feeds;
             let (program, report) = learned.map_err(motor(name))?;
@@ -167,7 +182,7 @@ pub fn run<T: Transport>(
             goals_reached: babbled.reached,
             goals: babbled.goal_errors.len(),
             keyframes: program.keyframes.len(),
-            rate_hz: program.rate_hz,
+            program_seconds: program.duration().as_secs_f64(),
             wall_seconds: babble_wall + wall.elapsed().as_secs_f64(),
             late_feeds: late,
             mid_pose: gesture[gesture.len() / 2],

@@ -251,7 +251,7 @@ impl DemoReport {
         for p in &self.performances {
             let _ = writeln!(
                 s,
-                "| {} | {:.4} | {} | {} | {:.0} | {:.0} | {}/{} | {} keyframes at {} Hz | {:.1} |",
+                "| {} | {:.4} | {} | {} | {:.0} | {:.0} | {}/{} | {} keyframes in {:.1} s | {:.1} |",
                 md_text(&p.concept),
                 p.rms_error_fraction,
                 name(&p.recognized_as),
@@ -261,7 +261,7 @@ impl DemoReport {
                 p.goals_reached,
                 p.goals,
                 p.keyframes,
-                p.rate_hz,
+                p.program_seconds,
                 p.wall_seconds
             );
         }
