@@ -45,6 +45,12 @@ settled = [e["settled"] for e in r if e["settled"] is not None]
 print(f"memory after drawing: {len(memory['models'])} models (the device holds at most 64)")
 print(f"pen-up to the guess on the page: median {statistics.median(lat):.0f} ms, "
       f"90th percentile {lat[int(0.9 * (len(lat) - 1))]:.0f} ms, worst {lat[-1]:.0f} ms over {len(lat)} strokes (goal <= 150 ms)")
+def med(key):
+    v = [e[key] for e in r if e.get(key) is not None]
+    return f"{statistics.median(v):.0f} ms" if v else "-"
+print(f"  of which (medians, the page's clock): the last early guess {med('pen_up_to_last_early_ms')} after pen-up "
+      f"(the stream's backlog), the stroke back after the device's final ranking {med('pen_up_to_stroke_ms')}, "
+      f"the guess after the host's search {med('pen_up_to_question_ms')}")
 print(f"the device's guess settles on its final answer at a median {100 * statistics.median(settled):.0f} % "
       f"of the stroke ({len(settled)} strokes, a guess after every frame)")
 PY

@@ -358,6 +358,7 @@ async def teach_one(args, page, tab, server, i, demo, report, plan):
         for m in await page.messages(f"demonstration {i} ({demo['concept']}) after {entry['answers']}"):
             if m["type"] == "early":
                 entry["early"].append([m["frames"], m["name"], m.get("margin")])
+                entry["last_early_at"] = m["received_at"]
             elif m["type"] == "performing":
                 if m["start"] or not entry["performances"]:
                     entry["performances"].append({"concept": m["concept"], "frames": []})
@@ -368,6 +369,13 @@ async def teach_one(args, page, tab, server, i, demo, report, plan):
                     "robot_seconds", "done", "elapsed_s", "left_s")})
             elif m["type"] == "stroke" and kill != "resumed":
                 entry["settled"] = m["settled"]
+                # Where the time after pen-up goes (the page's clock): the stream's backlog (the last early
+                # guess), the device's final ranking (the stroke comes back after it), then the search.
+                ups = await tab.evaluate("window.marionettePenUps")
+                if ups:
+                    entry["pen_up_to_stroke_ms"] = m["received_at"] - ups[-1]
+                    if "last_early_at" in entry:
+                        entry["pen_up_to_last_early_ms"] = entry["last_early_at"] - ups[-1]
                 # What the page shows under the stroke: the last early guess, its margin, the settle.
                 entry["early_text"] = await tab.evaluate("document.getElementById('early').textContent")
             elif m["type"] in ("guess", "ask_name"):
