@@ -292,8 +292,22 @@ impl<T: Transport> Robot for DeviceRobot<T> {
         // Feed the watchdog until the program is over (it would walk the strings to rest otherwise), every
         // 100 ms of the device's time, and show the camera's frames as they come.
         let end = start + duration.div_f64(speed);
+        // With a camera, until its clock (the device's, in hil-sim) says the program is over too: a busy
+        // machine slows the emulator below `speed` (at most twice the program's wall time more).
+        let cam_start = self
+            .camera
+            .as_ref()
+            .and_then(|c| c.newest_t_ms())
+            .map(|t| t.0);
+        let give_up = end + duration.div_f64(speed) * 2;
+        let camera_behind = |c: &Option<crate::motor::camera::CameraClient>| {
+            let newest = c.as_ref().and_then(|c| c.newest_t_ms()).map(|t| t.0);
+            matches!((cam_start, newest), (Some(a), Some(b)) if b < a + duration.as_secs_f64() * 1000.0)
+        };
         let mut from = start;
-        while std::time::Instant::now() < end {
+        while std::time::Instant::now() < end
+            || (camera_behind(&self.camera) && std::time::Instant::now() < give_up)
+        {
             std::thread::sleep(std::time::Duration::from_secs_f64(
                 crate::motor::device_body::FEED_MS / 1000.0 / speed,
             ));
