@@ -10,10 +10,8 @@ use std::collections::BTreeMap;
 use marionette_host::data::{self, Demo, FeatureConfig};
 use marionette_host::eval::{folds, open_set, order_seed, protocols};
 use marionette_host::hmm::Sequence;
-use marionette_host::learner::reject::{self, per_frame, RejectConfig, Thresholds};
-use marionette_host::learner::{
-    ConceptId, Learner, LearnerConfig, Memory, ModelId, ModelKind, OracleTeacher,
-};
+use marionette_host::learner::reject::{self, per_frame, HeldOutDemo, RejectConfig, Thresholds};
+use marionette_host::learner::{ConceptId, Learner, LearnerConfig, Memory, ModelId, OracleTeacher};
 
 fn env_list(name: &str, default: &str) -> Vec<u64> {
     std::env::var(name)
@@ -23,8 +21,8 @@ fn env_list(name: &str, default: &str) -> Vec<u64> {
         .collect()
 }
 
-/// Per concept, per kept demo: its models' scores (model, ll, frames).
-type HeldOut = BTreeMap<ConceptId, Vec<Vec<(ModelId, f64, usize)>>>;
+/// Per concept, per kept demo: its models' scores as calibration sees them (`reject::held_out`).
+type HeldOut = BTreeMap<ConceptId, Vec<HeldOutDemo>>;
 
 /// A test demo: taught or not, its concept, every model's score, its frames.
 type TestDemo = (bool, String, Vec<(ModelId, f64)>, usize);
@@ -43,33 +41,6 @@ impl Norm {
             Norm::PerSqrtFrame => ll / (t.max(1) as f64).sqrt(),
         }
     }
-}
-
-/// The held-out scores of a memory's concepts: per concept, per kept demo, its models' scores (without the
-/// exemplar made from that demo) as (model, ll, frames).
-fn held_out(mem: &Memory) -> HeldOut {
-    let kinds = mem.ranked_kinds();
-    let mut out = BTreeMap::new();
-    for c in &mem.concepts {
-        let models: Vec<_> = mem
-            .models
-            .iter()
-            .filter(|m| m.concept == c.id && kinds.contains(&m.kind))
-            .collect();
-        let mut rows = Vec::new();
-        for owner in mem.models.iter().filter(|m| m.concept == c.id) {
-            for x in &owner.demos {
-                let row: Vec<_> = models
-                    .iter()
-                    .filter(|m| m.id != owner.id || m.kind == ModelKind::Prototype)
-                    .map(|m| (m.id, m.hmm.log_likelihood(x), x.len()))
-                    .collect();
-                rows.push(row);
-            }
-        }
-        out.insert(c.id, rows);
-    }
-    out
 }
 
 fn quantile(mut v: Vec<f64>, q: f64) -> Option<f64> {
@@ -93,9 +64,10 @@ fn thresholds(
     for (c, rows) in h {
         let best: Vec<(ModelId, f64)> = rows
             .iter()
-            .filter_map(|r| {
-                r.iter()
-                    .map(|&(m, ll, t)| (m, norm.of(ll, t)))
+            .filter_map(|d| {
+                d.scores
+                    .iter()
+                    .map(|&(m, ll)| (m, norm.of(ll, d.frames)))
                     .max_by(|a, b| a.1.total_cmp(&b.1))
             })
             .collect();
@@ -152,9 +124,10 @@ fn spent_thresholds(mem: &Memory, h: &HeldOut, budget: f64) -> BTreeMap<ModelId,
     for (c, rows) in h {
         let mut v: Vec<f64> = rows
             .iter()
-            .filter_map(|r| {
-                r.iter()
-                    .map(|&(_, ll, t)| per_frame(ll, t))
+            .filter_map(|d| {
+                d.scores
+                    .iter()
+                    .map(|&(_, ll)| per_frame(ll, d.frames))
                     .max_by(f64::total_cmp)
             })
             .collect();
@@ -324,7 +297,7 @@ fn rejection_rules_side_by_side() {
         }
     }
     for (protocol, splits) in &splits {
-        let held: Vec<_> = splits.iter().map(|s| held_out(&s.mem)).collect();
+        let held: Vec<_> = splits.iter().map(|s| reject::held_out(&s.mem)).collect();
         let rule = |name: &str, norm: Norm, per_model: bool, q: f64, margin_below: f64| {
             let mut rows = Vec::new();
             for (s, h) in splits.iter().zip(&held) {

@@ -39,30 +39,22 @@ pub struct Thresholds {
 }
 
 impl Thresholds {
-    /// Calibrates every concept of `mem` from the demos it keeps.
+    /// Calibrates every concept of `mem` from the demos it keeps ([`held_out`]).
     pub fn calibrate(mem: &Memory, cfg: &RejectConfig) -> Thresholds {
-        let kinds = mem.ranked_kinds();
         let mut per_concept = BTreeMap::new();
-        for c in &mem.concepts {
-            let models: Vec<_> = mem
-                .models
-                .iter()
-                .filter(|m| m.concept == c.id && kinds.contains(&m.kind))
-                .collect();
+        for (concept, demos) in held_out(mem) {
             let mut held_out = Vec::new();
             let mut own = Vec::new();
-            for owner in mem.models.iter().filter(|m| m.concept == c.id) {
-                for x in &owner.demos {
-                    let best = models
-                        .iter()
-                        .filter(|m| m.id != owner.id || m.kind == ModelKind::Prototype)
-                        .map(|m| per_frame(m.hmm.log_likelihood(x), x.len()))
-                        .max_by(f64::total_cmp);
-                    if let Some(s) = best {
-                        held_out.push(s);
-                    } else if models.iter().any(|m| m.id == owner.id) {
-                        own.push(per_frame(owner.hmm.log_likelihood(x), x.len()));
-                    }
+            for d in &demos {
+                let best = d
+                    .scores
+                    .iter()
+                    .map(|&(_, ll)| per_frame(ll, d.frames))
+                    .max_by(f64::total_cmp);
+                if let Some(s) = best {
+                    held_out.push(s);
+                } else if let Some(s) = d.own {
+                    own.push(s);
                 }
             }
             let threshold = if held_out.len() >= 2 {
@@ -74,7 +66,7 @@ impl Thresholds {
             } else {
                 continue;
             };
-            per_concept.insert(c.id, threshold);
+            per_concept.insert(concept, threshold);
         }
         Thresholds { per_concept }
     }
@@ -86,6 +78,51 @@ impl Thresholds {
             .copied()
             .unwrap_or(f64::NEG_INFINITY)
     }
+}
+
+/// One demo a concept keeps, scored as calibration scores it.
+#[derive(Clone, Debug, PartialEq)]
+pub struct HeldOutDemo {
+    /// The demo's frames.
+    pub frames: usize,
+    /// Log-likelihoods under every model of the concept that recall ranks, except the exemplar built from
+    /// this very demo (a prototype scores its own demos).
+    pub scores: Vec<(ModelId, f64)>,
+    /// When `scores` is empty and the owner is ranked (a lone exemplar): its per-frame score of its own demo.
+    pub own: Option<f64>,
+}
+
+/// Every demo each concept of `mem` keeps, scored by the concept's models as recall would rank them,
+/// leaving out the exemplar made from that demo: an exemplar fits its own demo far better than any new one.
+pub fn held_out(mem: &Memory) -> BTreeMap<ConceptId, Vec<HeldOutDemo>> {
+    let kinds = mem.ranked_kinds();
+    let mut out = BTreeMap::new();
+    for c in &mem.concepts {
+        let models: Vec<_> = mem
+            .models
+            .iter()
+            .filter(|m| m.concept == c.id && kinds.contains(&m.kind))
+            .collect();
+        let mut demos = Vec::new();
+        for owner in mem.models.iter().filter(|m| m.concept == c.id) {
+            for x in &owner.demos {
+                let scores: Vec<_> = models
+                    .iter()
+                    .filter(|m| m.id != owner.id || m.kind == ModelKind::Prototype)
+                    .map(|m| (m.id, m.hmm.log_likelihood(x)))
+                    .collect();
+                let own = (scores.is_empty() && models.iter().any(|m| m.id == owner.id))
+                    .then(|| per_frame(owner.hmm.log_likelihood(x), x.len()));
+                demos.push(HeldOutDemo {
+                    frames: x.len(),
+                    scores,
+                    own,
+                });
+            }
+        }
+        out.insert(c.id, demos);
+    }
+    out
 }
 
 /// Recall with rejection, from the models' log-likelihoods of one demo of `frames` frames.
