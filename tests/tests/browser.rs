@@ -10,7 +10,7 @@ use std::process::{Child, Command};
 use std::time::{Duration, Instant};
 
 use marionette_host::data::{jsonl, Demo};
-use marionette_tests::{ok, python, relational, repo_root, start_owned};
+use marionette_tests::{ok, python, relational, repo_root, start_owned, OwnedSim};
 
 const DEMOS: usize = 40;
 const SEED: u64 = 1;
@@ -90,43 +90,19 @@ fn a_person_at_the_page_teaches_what_teach_of_the_recording_teaches() {
     let shots = repo_root().join("out/web");
     std::fs::create_dir_all(&shots).unwrap();
     let log = dir.path().join("server.log");
-    let mut driver = Command::new(python());
-    driver
-        .arg(repo_root().join("tests/python/browser_session.py"))
-        .arg("--marionette")
-        .arg(sim.marionette().get_program())
-        .arg("--port")
-        .arg(sim.serial())
-        .arg("--memory")
-        .arg(&memory)
-        .arg("--record")
-        .arg(&record)
-        .arg("--demos")
-        .arg(&shown_path)
-        .arg("--out")
-        .arg(&report)
-        .arg("--server-log")
-        .arg(&log)
-        .args(["--seed", &SEED.to_string(), "--odd-rate"])
-        .args(["--kill-at", &KILL_AT.to_string()])
-        .args(["--undo-at", &UNDO_AT.to_string()])
-        .args(["--recall", &RECALLED.to_string()])
-        // The page hears from the server within a second or two; a minute of silence is a failure.
-        .args(["--wait-s", "60"])
-        .args(["--screenshot-at", "14", "--screenshot"])
-        .arg(shots.join("screenshot.png"))
-        .env("MARIONETTE_KEY", &sim.key);
-    let out = run_bounded(driver, Duration::from_secs(900));
-    let server_log = std::fs::read_to_string(&log).unwrap_or_default();
-    assert!(
-        out.status.success(),
-        "the browser session failed ({}):\n{}\n{}\nserver:\n{server_log}",
-        out.status,
-        String::from_utf8_lossy(&out.stdout),
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let report: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(&report).unwrap()).unwrap();
+    let report = drive(&sim, &memory, &shown_path, &report, &log, |driver| {
+        driver
+            .arg("--record")
+            .arg(&record)
+            .args(["--seed", &SEED.to_string(), "--odd-rate"])
+            .args(["--kill-at", &KILL_AT.to_string()])
+            .args(["--undo-at", &UNDO_AT.to_string()])
+            .args(["--recall", &RECALLED.to_string()])
+            // The page hears from the server within a second or two; a minute of silence is a failure.
+            .args(["--wait-s", "60"])
+            .args(["--screenshot-at", "14", "--screenshot"])
+            .arg(shots.join("screenshot.png"));
+    });
 
     // A page elsewhere cannot reach the robot through the person's browser.
     let origin = &report["origin"];
@@ -320,38 +296,14 @@ fn the_page_shows_babbling_and_the_hand_as_the_camera_sees_it() {
         dir.path().join("report.json"),
         dir.path().join("server.log"),
     );
-    let mut driver = Command::new(python());
-    driver
-        .arg(repo_root().join("tests/python/browser_session.py"))
-        .arg("--marionette")
-        .arg(sim.marionette().get_program())
-        .arg("--port")
-        .arg(sim.serial())
-        .arg("--memory")
-        .arg(&memory)
-        .arg("--demos")
-        .arg(&shown_path)
-        .arg("--out")
-        .arg(&report)
-        .arg("--server-log")
-        .arg(&log)
-        .arg("--camera")
-        .arg(&camera)
-        .args(["--speed", SPEED, "--seed", &SEED.to_string()])
-        // Babbling a concept takes a minute or so of the device's time; the page hears of each goal.
-        .args(["--wait-s", "120"])
-        .env("MARIONETTE_KEY", &sim.key);
-    let out = run_bounded(driver, Duration::from_secs(900));
-    let server_log = std::fs::read_to_string(&log).unwrap_or_default();
-    assert!(
-        out.status.success(),
-        "the browser session failed ({}):\n{}\n{}\nserver:\n{server_log}",
-        out.status,
-        String::from_utf8_lossy(&out.stdout),
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let report: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(&report).unwrap()).unwrap();
+    let report = drive(&sim, &memory, &shown_path, &report, &log, |driver| {
+        driver
+            .arg("--camera")
+            .arg(&camera)
+            .args(["--speed", SPEED, "--seed", &SEED.to_string()])
+            // Babbling a concept takes a minute or so of the device's time; the page hears of each goal.
+            .args(["--wait-s", "120"]);
+    });
     let entries = report["demos"].as_array().unwrap();
     assert_eq!(entries.len(), demos.len());
 
@@ -447,6 +399,46 @@ fn span(e: &serde_json::Value) -> f64 {
     let f = e["performances"][0]["frames"].as_array().unwrap();
     let t = |i: usize| f[i][0].as_f64().unwrap();
     (t(f.len() - 1) - t(0)) / 1000.0
+}
+
+/// Runs the page's driver (`tests/python/browser_session.py`) against `sim`: the server with `memory`,
+/// the demonstrations in `shown`, its report to `report` and the server's log to `log`, and what `configure`
+/// adds; bounded, and failing with the driver's output and the server's log. Returns the driver's report.
+fn drive(
+    sim: &OwnedSim,
+    memory: &Path,
+    shown: &Path,
+    report: &Path,
+    log: &Path,
+    configure: impl FnOnce(&mut Command),
+) -> serde_json::Value {
+    let mut driver = Command::new(python());
+    driver
+        .arg(repo_root().join("tests/python/browser_session.py"))
+        .arg("--marionette")
+        .arg(sim.marionette().get_program())
+        .arg("--port")
+        .arg(sim.serial())
+        .arg("--memory")
+        .arg(memory)
+        .arg("--demos")
+        .arg(shown)
+        .arg("--out")
+        .arg(report)
+        .arg("--server-log")
+        .arg(log)
+        .env("MARIONETTE_KEY", &sim.key);
+    configure(&mut driver);
+    let out = run_bounded(driver, Duration::from_secs(900));
+    let server_log = std::fs::read_to_string(log).unwrap_or_default();
+    assert!(
+        out.status.success(),
+        "the browser session failed ({}):\n{}\n{}\nserver:\n{server_log}",
+        out.status,
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    serde_json::from_str(&std::fs::read_to_string(report).unwrap()).unwrap()
 }
 
 /// Runs `c`; after `limit` asks it to stop (SIGTERM: the driver then stops its server and browser) and
