@@ -4,14 +4,14 @@
 #             the f64 reference of fixtures/generate.py (exits non-zero on any mismatch);
 #   bench:    instructions per feature frame for 12 models x 10 states x 2-D, full covariance, with
 #             -icount shift=0: ergodic (dense) transitions within INSTRUCTIONS_PER_FRAME_BUDGET (15000), and
-#             the learner's left-to-right models within INSTRUCTIONS_PER_FRAME_LEFT_TO_RIGHT_BUDGET (21000);
+#             the learner's left-to-right models within INSTRUCTIONS_PER_FRAME_LEFT_TO_RIGHT_BUDGET (8000);
 #   auth_bench: instructions to check a signed frame's tag, a signed request through the dispatcher, and a
 #             table's tag (printed, not budgeted).
 # Exits non-zero when a build or run fails, the self-test fails, or the benchmark is over budget.
 set -euo pipefail
 cd "$(dirname "$0")"
 budget=${INSTRUCTIONS_PER_FRAME_BUDGET:-15000}
-lr_budget=${INSTRUCTIONS_PER_FRAME_LEFT_TO_RIGHT_BUDGET:-21000}
+lr_budget=${INSTRUCTIONS_PER_FRAME_LEFT_TO_RIGHT_BUDGET:-8000}
 
 if ! command -v qemu-system-arm >/dev/null; then
     echo "run.sh: qemu-system-arm not found (Debian: apt-get install -y qemu-system-arm)" >&2

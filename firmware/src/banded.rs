@@ -71,15 +71,11 @@ pub(crate) fn banded_step(
 pub(crate) fn exact_frame(a: &Arrays<'_>, f: &mut Forward, x: &[f32], first: bool) {
     let n = a.n;
     if !first {
-        // ln of the shares: a chain's linear values are its shares times e^ln_scale.
-        let scale = f.ln_scale;
         for (j, al) in f.alpha.iter_mut().enumerate().take(n) {
             let bit = 1 << j;
             if f.linear_states & bit != 0 {
-                *al = ln(*al) - scale;
-            } else if f.log_states & bit != 0 {
-                *al -= scale;
-            } else {
+                *al = ln(*al);
+            } else if f.log_states & bit == 0 {
                 *al = f32::NEG_INFINITY;
             }
         }
@@ -104,7 +100,6 @@ pub(crate) fn settle(f: &mut Forward, n: usize) {
     }
     f.linear_states = linear;
     f.log_states = logs;
-    f.ln_scale = 0.0;
 }
 
 /// ln of the sum of `exp` of the terms `push`ed, skipping those more than [`LN_SKIP`] below the largest.

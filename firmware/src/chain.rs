@@ -1,298 +1,221 @@
-//! The scaled step of chains: banded models of band 1 or 2 (the learner's left-to-right models). The hot
-//! path of real sessions,
-//! so it does what [`crate::banded`] does per state with less work per frame:
+//! The step of chains: banded models of band 1 or 2 (the learner's left-to-right models), the hot path of
+//! real sessions, wholly in the log domain and the same work for every state:
 //!
-//! - The division by the scale is deferred. Linear states hold `v_j = share_j * C` with `C` the sum of the
-//!   linear `v_j`, ln-kept states hold `ln v_j` on the same scale, and `Forward::ln_scale` is `ln C`; the
-//!   next frame's products are `v'_j = (sum_i v_i a_ij) exp(log b_j - top)` and
-//!   `log P += top + ln C' - ln C`. No normalisation pass; once `C` falls below e^-30 the values are scaled
-//!   back to `C = 1` (one pass every few dozen frames).
-//! - States are updated in place, the last first (a state's inputs are itself and the `band` before it),
-//!   and only the states that can be non-zero after the frame are visited (densities included).
-//! - A state with only linear inputs costs `band + 1` multiply-adds and one `exp`; one with only ln-kept
-//!   inputs a log-sum-exp of `band + 1` terms (no `exp` when they are 24 nats apart); the boundary of the
-//!   two (one linear input, one ln-kept) is inline for band 1, out of line otherwise.
-//! - A linear value below `MIN_VALUE` is kept as its ln, so every linear product of the next frame is a
-//!   normal f32 (`MIN_VALUE * MIN_LINEAR_TRANSITION` > 1.2e-38); an ln-kept one above e^-58 is linear
-//!   again.
-//! - Every value is exact in either form; a frame whose result the scale cannot describe (no linear value
-//!   left, or an ln-kept state not e^-30 below `C`) is renormalised in the log domain from the values just
-//!   computed, as [`crate::banded`] does.
+//! `s_j(t) = ln sum_{k <= B} e^(s_{j-k}(t-1) + ln a_{j-k,j}) + log b_j(x_t)`, with `log b_j` the quadratic
+//! form itself (no `exp`) and the log-sum-exp of the `B + 1` terms by [`log_add`] (a table, no `exp`
+//! or `ln`). No value can underflow, so nothing is kept in another form and nothing is renormalised
+//! for accuracy; a zero transition or an unreached state is [`DEAD`] (finite: no branch for it).
+//!
+//! `Forward::alpha` holds `s_j = ln alpha_j(t) - Forward::log_likelihood` for the states below
+//! `Forward::open` (those a chain can have reached; the others are 0), so the log-likelihood is
+//! `log_likelihood + ln sum_j e^(s_j)`, summed when it is asked for. Every `SHIFT_EVERY` frames the
+//! largest `s_j` is moved into `log_likelihood`, which keeps the values within a few dozen nats of 0
+//! (f32 rounding grows with them).
+//!
+//! The quadratic forms are computed inside the state loop; a frame whose features could make one of
+//! them huge or NaN (beyond the model's [`safe_radius`]) computes them first and clamps them, as the
+//! other steps do.
 
 use marionette_protocol::table::MAX_STATES;
 
 use crate::arrays::{Arrays, Scratch};
-use crate::banded::{
-    exact_frame, settle, LogSum, LN_LEFT_OUT, LN_NEGLIGIBLE_INPUT, LN_SKIP, MIN_LINEAR_TRANSITION,
-};
-use crate::forward::{Forward, ZERO_TRANSITION_LOG};
-use crate::kernels::{log_densities, log_sum_exp, MAX_QUADRATIC};
-use crate::math::{exp, exp_normal, ln, EXP_NORMAL_FROM};
+use crate::forward::{all_states, Forward, ZERO_TRANSITION_LOG};
+use crate::kernels::{log_densities, MAX_QUADRATIC};
+use crate::log_add::{log_add, DEAD, NO_PATH};
 
-/// A linear value below this is kept as its ln: the next frame's products stay normal f32.
-const MIN_VALUE: f32 = 1e-27;
-/// An ln-kept value above this (e^-58, 6.5e-26 > `MIN_VALUE`) goes back to the linear form.
-const LN_BACK: f32 = -58.0;
-/// Below this `ln C` the values are scaled back to `C = 1`.
-const LN_RESCALE: f32 = -30.0;
+/// Frames between two shifts of the values (see the module docs).
+const SHIFT_EVERY: u8 = 8;
 
-/// True when a transition of the band is tiny: not 0 but below `MIN_LINEAR_TRANSITION` (`at(k)` is
-/// `(ln a_k, a_k)`, row-major), so that the chain step must check its linear products (a learner can fit
-/// e^-147).
-pub(crate) fn has_tiny(n: usize, band: u8, at: impl Fn(usize) -> (f32, f32)) -> bool {
+/// True when a transition of the band is an exact zero (the table's `LOG_ZERO`), so that the chain step
+/// must make it `-inf` (`at(k)` is `ln a_k`, row-major).
+pub(crate) fn has_zero(n: usize, band: u8, at: impl Fn(usize) -> f32) -> bool {
     let band = band as usize;
-    (0..n).any(|i| {
-        (i..n.min(i + band + 1)).any(|j| {
-            let (lt, t) = at(i * n + j);
-            lt > ZERO_TRANSITION_LOG && t < MIN_LINEAR_TRANSITION
-        })
-    })
+    (0..n).any(|i| (i..n.min(i + band + 1)).any(|j| at(i * n + j) <= ZERO_TRANSITION_LOG))
 }
 
-/// One frame of a chain of band `B` (`TINY` when [`has_tiny`]); `first` for the demonstration's first
-/// frame. Out of line: its own registers (inlined into the scorer's loop it spills).
+/// Features whose every coordinate is within this of 0 give every state a quadratic form below
+/// `MAX_QUADRATIC` (0 when no feature does): `|z_r| <= S max_c |x_c - mu_c|` with `S` the sum of the
+/// `|U_rc|` of a state, so `q <= d (S (r + max |mu|))^2`.
+pub(crate) fn safe_radius(a: &Arrays<'_>) -> f32 {
+    let (d, p) = (a.d.max(1), a.d * (a.d + 1) / 2);
+    let mut worst = 0.0f64;
+    for (mu, u) in a.means.chunks_exact(d).zip(a.chol.chunks_exact(p.max(1))) {
+        let s: f64 = u.iter().map(|v| (*v as f64).abs()).sum();
+        let m = mu.iter().fold(0.0f64, |m, v| m.max((*v as f64).abs()));
+        if !s.is_finite() || !m.is_finite() {
+            return 0.0;
+        }
+        // r such that d (s (r + m))^2 <= MAX_QUADRATIC / 4, with room for rounding.
+        let r = libm::sqrt(MAX_QUADRATIC as f64 / 4.0 / d as f64) / s.max(f64::MIN_POSITIVE) - m;
+        worst = if worst == 0.0 { r } else { worst.min(r) };
+    }
+    worst.clamp(0.0, f32::MAX as f64 * 0.5) as f32
+}
+
+/// One frame of a chain of band `B` (`ZEROS` when [`has_zero`]); `first` for the demonstration's first
+/// frame; `radius` is the model's [`safe_radius`]. Out of line: its own registers.
 #[inline(never)]
-pub(crate) fn chain_step<const B: usize, const TINY: bool>(
+pub(crate) fn chain_step<const B: usize, const ZEROS: bool>(
     a: &Arrays<'_>,
     f: &mut Forward,
     x: &[f32],
     first: bool,
+    radius: f32,
     scratch: &mut Scratch,
 ) {
-    let live = f.linear_states | f.log_states;
-    if first || live == 0 {
-        exact_frame(a, f, x, first);
-        return;
-    }
     let n = a.n.min(MAX_STATES);
-    // The states below `m` can be non-zero after this frame.
-    let m = (16 - live.leading_zeros() as usize + B).min(n);
-    let dens = &mut scratch.dens;
-    let top = log_densities::<true>(a, x, dens, m);
-    let (linear, logs) = (f.linear_states, f.log_states);
-    let (mut new_linear, mut new_logs) = (0u16, 0u16);
-    let mut c = 0.0f32;
-    let mut tail = f32::NEG_INFINITY;
-    for j in (0..m).rev() {
-        let bit = 1u16 << j;
-        // Bits j - B ..= j: the states that flow into j.
-        let window = (((((1u32 << (B + 1)) - 1) << j) >> B) & 0xffff) as u16;
-        let z = dens[j] - top;
-        let (p, l) = if logs & window == 0 && !(TINY && tiny_into::<B>(a, n, j)) {
-            // Linear (or zero) inputs only.
-            let mut lin = f.alpha[j] * a.trans[j * n + j];
-            for k in 1..=B {
-                if k <= j {
-                    lin += f.alpha[j - k] * a.trans[(j - k) * n + j];
-                }
-            }
-            if lin == 0.0 {
-                f.alpha[j] = 0.0;
-                continue;
-            }
-            product(lin, z)
-        } else if linear & window == 0 {
-            // ln-kept (or zero) inputs only.
-            let l = if B == 1 {
-                let d = j * n + j;
-                let own = if logs & bit != 0 {
-                    f.alpha[j] + a.log_trans[d]
-                } else {
-                    f32::NEG_INFINITY
-                };
-                let behind = if j >= 1 && logs & (bit >> 1) != 0 {
-                    f.alpha[j - 1] + a.log_trans[d - n]
-                } else {
-                    f32::NEG_INFINITY
-                };
-                log_add(own, behind)
-            } else {
-                let mut kept = LogSum::EMPTY;
-                for k in 0..=B {
-                    if k <= j && logs & (1 << (j - k)) != 0 {
-                        kept.push(f.alpha[j - k] + a.log_trans[(j - k) * n + j]);
-                    }
-                }
-                kept.value()
-            } + z;
-            if l > LN_BACK {
-                (exp(l), f32::NEG_INFINITY)
-            } else {
-                (0.0, l)
-            }
-        } else if B == 1 && !TINY {
-            // One linear input and one ln-kept (the boundary between the two).
-            let d = j * n + j;
-            let (lin, l_in) = if linear & bit != 0 {
-                (f.alpha[j] * a.trans[d], f.alpha[j - 1] + a.log_trans[d - n])
-            } else {
-                (f.alpha[j - 1] * a.trans[d - n], f.alpha[j] + a.log_trans[d])
-            };
-            boundary(lin, l_in, z)
-        } else {
-            mixed::<B>(a, f, n, j, z)
-        };
-        if p > 0.0 {
-            f.alpha[j] = p;
-            c += p;
-            new_linear |= bit;
-        } else if l > ZERO_TRANSITION_LOG {
-            f.alpha[j] = l;
-            new_logs |= bit;
-            if l > tail {
-                tail = l;
-            }
-        } else {
-            f.alpha[j] = 0.0;
+    if first {
+        return first_frame(a, f, x);
+    }
+    let open = (f.open as usize + B).min(n);
+    f.open = open as u8;
+    f.log_states = all_states(open);
+    let near = x.iter().all(|v| v.abs() <= radius);
+    match (
+        near,
+        x,
+        a.means.as_chunks::<2>().0,
+        a.chol.as_chunks::<3>().0,
+    ) {
+        (true, &[x0, x1, ..], means, chol) if a.d == 2 => {
+            let dens = means
+                .iter()
+                .zip(chol)
+                .zip(a.log_norm)
+                .map(|((mu, u), &ln_norm)| density2(mu, u, ln_norm, x0, x1));
+            frame::<B, ZEROS>(a, &mut f.alpha, open, dens)
+        }
+        _ => {
+            let dens = &mut scratch.dens;
+            let _ = log_densities::<true>(a, x, dens, open);
+            frame::<B, ZEROS>(a, &mut f.alpha, open, dens.iter().copied())
         }
     }
-    f.linear_states = new_linear;
-    f.log_states = new_logs;
-    if c.is_nan() || c <= 0.0 {
-        renormalise(f, m, top);
-        return;
-    }
-    let ln_c = ln(c);
-    if tail > ln_c + LN_LEFT_OUT {
-        renormalise(f, m, top);
-        return;
-    }
-    f.log_likelihood += top + (ln_c - f.ln_scale);
-    f.ln_scale = ln_c;
-    if ln_c < LN_RESCALE {
-        rescale(f, m, c, ln_c);
+    f.age += 1;
+    if f.age >= SHIFT_EVERY {
+        shift(f);
     }
 }
 
-/// True when a transition into state `j` is tiny.
+/// `log b_j(x)` of a 2-D state, inline in the state loop.
 #[inline(always)]
-fn tiny_into<const B: usize>(a: &Arrays<'_>, n: usize, j: usize) -> bool {
-    (0..=B.min(j)).any(|k| {
-        let at = (j - k) * n + j;
-        a.log_trans[at] > ZERO_TRANSITION_LOG && a.trans[at] < MIN_LINEAR_TRANSITION
-    })
+fn density2(mu: &[f32; 2], u: &[f32; 3], ln_norm: f32, x0: f32, x1: f32) -> f32 {
+    let (d0, d1) = (x0 - mu[0], x1 - mu[1]);
+    let z0 = u[0] * d0;
+    let z1 = u[1] * d0 + u[2] * d1;
+    ln_norm - 0.5 * (z0 * z0 + z1 * z1)
 }
 
-/// The linear product `lin * exp(z)`, or `(0, ln lin + z)` when it is below `MIN_VALUE`.
+/// `s_i + ln a_ij` ([`DEAD`] for a zero transition when `ZEROS`).
 #[inline(always)]
-fn product(lin: f32, z: f32) -> (f32, f32) {
-    // z <= 0; below -87 the product is below every linear value.
-    let p = if z >= EXP_NORMAL_FROM {
-        lin * exp_normal(z)
+fn term<const ZEROS: bool>(s: f32, lt: f32) -> f32 {
+    if ZEROS && lt <= ZERO_TRANSITION_LOG {
+        DEAD
     } else {
-        0.0
+        s + lt
+    }
+}
+
+/// The states below `open` in place, lowest first (a state's inputs are itself and the `B` before it,
+/// whose old values are carried); `dens` gives `log b_j(x)` from state 0 on.
+#[inline(always)]
+fn frame<const B: usize, const ZEROS: bool>(
+    a: &Arrays<'_>,
+    alpha: &mut [f32; MAX_STATES],
+    open: usize,
+    mut dens: impl Iterator<Item = f32>,
+) {
+    let n = a.n;
+    let (Some(lt), Some(alpha)) = (a.log_trans.get(..n * n), alpha.get_mut(..open)) else {
+        return;
     };
-    if p >= MIN_VALUE {
-        (p, f32::NEG_INFINITY)
-    } else {
-        (0.0, ln_of(lin) + z)
-    }
-}
-
-/// `ln lin`, out of line: a product below `MIN_VALUE` is rare.
-#[cold]
-#[inline(never)]
-fn ln_of(lin: f32) -> f32 {
-    ln(lin)
-}
-
-/// A state with both linear and ln-kept inputs (the boundary between the two), or with a tiny transition
-/// in: its linear product, or `(0, ln value)`.
-#[inline(never)]
-fn mixed<const B: usize>(a: &Arrays<'_>, f: &Forward, n: usize, j: usize, z: f32) -> (f32, f32) {
-    let mut lin = 0.0f32;
-    let mut kept = LogSum::EMPTY;
-    for k in 0..=B.min(j) {
-        let (i, at) = (j - k, (j - k) * n + j);
-        if f.linear_states & (1 << i) != 0 {
-            if a.trans[at] >= MIN_LINEAR_TRANSITION {
-                lin += f.alpha[i] * a.trans[at];
-            } else if a.log_trans[at] > ZERO_TRANSITION_LOG {
-                // Too small for a linear product: through the ln.
-                kept.push(ln(f.alpha[i]) + a.log_trans[at]);
-            }
-        } else if f.log_states & (1 << i) != 0 {
-            kept.push(f.alpha[i] + a.log_trans[at]);
+    // Old values of states j - 1 and j - 2.
+    let (mut prev1, mut prev2) = (DEAD, DEAD);
+    // The first `B` states have fewer inputs.
+    let (head, tail) = alpha.split_at_mut(B.min(open));
+    for (j, s) in head.iter_mut().enumerate() {
+        let cur = *s;
+        let mut sum = term::<ZEROS>(cur, lt[j * (n + 1)]);
+        if j >= 1 {
+            sum = log_add(sum, term::<ZEROS>(prev1, lt[j * (n + 1) - n]));
         }
+        *s = sum + dens.next().unwrap_or(DEAD);
+        (prev2, prev1) = (prev1, cur);
     }
-    let l_in = kept.value();
-    if l_in == f32::NEG_INFINITY {
-        return if lin == 0.0 {
-            (0.0, f32::NEG_INFINITY)
+    // From state B on: chunk k of `lt[B..]` (stride n + 1) starts at a_(k)(k+B), so for state j = k + B
+    // it holds a_(j-B)j first and a_(j-B+1)j at n; a_jj is the diagonal (for band 1, the chunk's last).
+    let Some(rest) = lt.get(B..) else {
+        return;
+    };
+    let chunks = rest.chunks_exact(n + 1);
+    if B == 1 {
+        for ((s, b), chunk) in tail.iter_mut().zip(dens).zip(chunks) {
+            let cur = *s;
+            if let [l1, .., l0] = chunk {
+                *s = log_add(term::<ZEROS>(cur, *l0), term::<ZEROS>(prev1, *l1)) + b;
+            }
+            prev1 = cur;
+        }
+        return;
+    }
+    let own = lt.get(B * (n + 1)..).unwrap_or(&[]).iter().step_by(n + 1);
+    for ((s, b), (chunk, &l0)) in tail.iter_mut().zip(dens).zip(chunks.zip(own)) {
+        let cur = *s;
+        if let [l2, .., l1] = chunk {
+            let sum = log_add(term::<ZEROS>(cur, l0), term::<ZEROS>(prev1, *l1));
+            *s = log_add(sum, term::<ZEROS>(prev2, *l2)) + b;
+        }
+        (prev2, prev1) = (prev1, cur);
+    }
+}
+
+/// The first frame: `s_j = ln pi_j + log b_j(x)`, then shifted.
+#[inline(never)]
+fn first_frame(a: &Arrays<'_>, f: &mut Forward, x: &[f32]) {
+    let n = a.n.min(MAX_STATES);
+    let mut dens = [0f32; MAX_STATES];
+    let _ = log_densities::<true>(a, x, &mut dens, n);
+    f.log_likelihood = 0.0;
+    let mut open = 0;
+    for (j, (s, (&li, &lb))) in f
+        .alpha
+        .iter_mut()
+        .zip(a.log_init.iter().zip(&dens))
+        .enumerate()
+        .take(n)
+    {
+        *s = if li > ZERO_TRANSITION_LOG {
+            open = j + 1;
+            li + lb
         } else {
-            product(lin, z)
+            DEAD
         };
     }
-    boundary(lin, l_in, z)
+    if open == 0 {
+        // No initial state (a validated table has one): every state open, as after no path.
+        open = n;
+    }
+    f.open = open as u8;
+    f.log_states = all_states(open);
+    f.linear_states = 0;
+    shift(f);
 }
 
-/// A state whose inputs sum to `lin` (linear) and `e^l_in` (ln-kept): its linear product, or `(0, ln
-/// value)`.
-#[inline(always)]
-fn boundary(lin: f32, l_in: f32, z: f32) -> (f32, f32) {
-    if lin == 0.0 {
-        // The linear inputs' transitions are zeros or tiny.
-        return (0.0, l_in + z);
-    }
-    if l_in >= LN_NEGLIGIBLE_INPUT {
-        product(lin + exp(l_in), z)
-    } else if lin < MIN_VALUE {
-        (0.0, log_add(ln(lin), l_in) + z)
-    } else {
-        // The ln-kept inputs are below 1.6e-11 of the linear ones: negligible.
-        product(lin, z)
-    }
-}
-
-/// `ln(e^a + e^b)`, skipping the smaller when it is more than `LN_SKIP` below (`-inf` for two `-inf`).
-#[inline(always)]
-fn log_add(a: f32, b: f32) -> f32 {
-    let (hi, lo) = if a >= b { (a, b) } else { (b, a) };
-    let d = lo - hi;
-    if d > -LN_SKIP {
-        hi + ln(1.0 + exp(d))
-    } else {
-        hi
-    }
-}
-
-/// The frame's values (state `j` is `v_j e^(log P - ln C + top)`, linear or ln-kept by the new bits)
-/// normalised in the log domain, then each state put back in the form its share calls for.
-#[inline(never)]
-fn renormalise(f: &mut Forward, m: usize, top: f32) {
-    let mut la = [f32::NEG_INFINITY; MAX_STATES];
-    for (j, (l, &v)) in la.iter_mut().zip(&f.alpha).enumerate().take(m) {
-        if f.linear_states & (1 << j) != 0 {
-            *l = ln(v);
-        } else if f.log_states & (1 << j) != 0 {
-            *l = v;
-        }
-    }
-    let total = log_sum_exp(&la[..m]);
-    if !total.is_finite() {
-        // No path at all (every state's inputs impossible): a finite, very poor score, and a fresh start
-        // (as the log-domain step makes).
-        f.log_likelihood += -MAX_QUADRATIC;
-        la[..m].iter_mut().for_each(|l| *l = 0.0);
-    } else {
-        f.log_likelihood += top - f.ln_scale + total;
-        la[..m].iter_mut().for_each(|l| *l -= total);
-    }
-    f.alpha[..m].copy_from_slice(&la[..m]);
-    settle(f, m);
-}
-
-/// Scales the values back to `C = 1` (`c = C`, `ln_c = ln C`).
+/// Moves the largest value into `log_likelihood`. No value finite (no path at all, which a validated
+/// table cannot make): a finite, very poor score and a fresh start, as the log-domain step makes.
 #[cold]
 #[inline(never)]
-fn rescale(f: &mut Forward, m: usize, c: f32, ln_c: f32) {
-    let inv = 1.0 / c;
-    for (j, al) in f.alpha.iter_mut().enumerate().take(m) {
-        if f.linear_states & (1 << j) != 0 {
-            *al *= inv;
-        } else if f.log_states & (1 << j) != 0 {
-            *al -= ln_c;
-        }
+fn shift(f: &mut Forward) {
+    f.age = 0;
+    let open = (f.open as usize).min(MAX_STATES);
+    let top = f.alpha[..open]
+        .iter()
+        .fold(DEAD, |m, &v| if v > m { v } else { m });
+    if top.is_nan() || top < NO_PATH {
+        f.log_likelihood += -MAX_QUADRATIC;
+        f.alpha[..open].iter_mut().for_each(|s| *s = 0.0);
+        return;
     }
-    f.ln_scale = 0.0;
+    f.alpha[..open].iter_mut().for_each(|s| *s -= top);
+    f.log_likelihood += top;
 }

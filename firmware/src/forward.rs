@@ -24,6 +24,7 @@ use marionette_protocol::table::MAX_STATES;
 
 use crate::arrays::{Arrays, Scratch};
 use crate::kernels::{log_densities, log_sum_exp, predict, MAX_QUADRATIC};
+use crate::log_add::NO_PATH;
 use crate::math::{exp, exp_normal, ln, EXP_NORMAL_FROM};
 
 /// Below this the scale `c_t` is too small to trust in f32: the frame is redone in the log domain.
@@ -38,16 +39,19 @@ pub const MIN_DENSE_TRANSITION: f32 = 1e-30;
 /// The forward state of one model: RAM per model is `4 * (MAX_STATES + 3)` bytes.
 #[derive(Debug, Clone, Copy)]
 pub struct Forward {
-    /// State `j`'s share, or its ln when bit `j` of `log_states` is set.
+    /// State `j`'s share, or its ln when bit `j` of `log_states` is set (a chain's: see `open`).
     pub(crate) alpha: [f32; MAX_STATES],
     pub(crate) log_likelihood: f32,
-    /// ln of the sum of the linear `alpha` (chains, [`crate::chain`], which defer the division by it; 0
-    /// for the other steps, whose linear `alpha` sum to 1).
-    pub(crate) ln_scale: f32,
     /// States whose `alpha` holds the ln of their share.
     pub(crate) log_states: u16,
     /// States whose `alpha` holds a non-zero share (banded models; the others leave it 0).
     pub(crate) linear_states: u16,
+    /// Chains ([`crate::chain`]): the states below this can be non-zero and their `alpha` is
+    /// `ln alpha_j - log_likelihood`, not normalised (the log-likelihood adds their log-sum-exp); 0 for
+    /// the other steps.
+    pub(crate) open: u8,
+    /// Chains: frames since their values were last shifted.
+    pub(crate) age: u8,
 }
 
 impl Forward {
@@ -56,15 +60,16 @@ impl Forward {
         Self {
             alpha: [0.0; MAX_STATES],
             log_likelihood: 0.0,
-            ln_scale: 0.0,
             log_states: 0,
             linear_states: 0,
+            open: 0,
+            age: 0,
         }
     }
 
-    /// The forward variables: state `j`'s share of the forward probability (times the scale of a chain,
-    /// `e^ln_scale`), or its ln when bit `j` of [`Forward::log_states`] is set (every state of a model
-    /// that runs in the log domain, the states of a banded model whose share is tiny).
+    /// The forward variables: state `j`'s share of the forward probability, or its ln when bit `j` of
+    /// [`Forward::log_states`] is set (every state of a model that runs in the log domain, the states of
+    /// a banded model whose share is tiny; a chain's, on the scale of its log-likelihood so far).
     pub fn alpha(&self) -> &[f32; MAX_STATES] {
         &self.alpha
     }
@@ -76,7 +81,15 @@ impl Forward {
 
     /// log P(frames so far | model).
     pub fn log_likelihood(&self) -> f32 {
-        self.log_likelihood
+        let open = (self.open as usize).min(MAX_STATES);
+        if open == 0 {
+            return self.log_likelihood;
+        }
+        match log_sum_exp(&self.alpha[..open]) {
+            // No path left (a validated table cannot make one): a finite, very poor score.
+            rest if rest.is_nan() || rest < NO_PATH => self.log_likelihood - MAX_QUADRATIC,
+            rest => self.log_likelihood + rest,
+        }
     }
 }
 

@@ -29,6 +29,7 @@ pub mod hal;
 mod kernels;
 pub mod keystore;
 mod layout;
+pub mod log_add;
 pub mod math;
 pub mod player;
 pub mod scorer;

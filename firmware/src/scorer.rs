@@ -9,7 +9,7 @@ use marionette_protocol::{Ranking, Score, MAX_NAME};
 
 use crate::arrays::{Arrays, Scratch, SCRATCH};
 use crate::banded::{band_of, banded_step, DENSE};
-use crate::chain::{chain_step, has_tiny};
+use crate::chain::{chain_step, has_zero, safe_radius};
 use crate::forward::{log_step, step, MIN_DENSE_TRANSITION};
 pub use crate::forward::{Forward, MIN_SCALE};
 
@@ -22,8 +22,8 @@ pub(crate) enum Path {
     Banded(u8),
     /// Banded, band 1 or 2: the chain step.
     Chain(u8),
-    /// A chain with a tiny transition (not 0, below 1e-10): the chain step, checking its products.
-    ChainTiny(u8),
+    /// A chain with an exact zero among its band's transitions: the chain step, checking its terms.
+    ChainZeros(u8),
     /// Anything else: wholly in the log domain.
     Log,
 }
@@ -44,7 +44,7 @@ impl Path {
     /// A banded model's step: the chain step when its transitions allow it.
     fn banded(n: usize, band: u8, at: impl Fn(usize) -> (f32, f32)) -> Self {
         match band {
-            1 | 2 if has_tiny(n, band, &at) => Path::ChainTiny(band),
+            1 | 2 if has_zero(n, band, |k| at(k).0) => Path::ChainZeros(band),
             1 | 2 => Path::Chain(band),
             _ => Path::Banded(band),
         }
@@ -66,11 +66,12 @@ impl Path {
     }
 }
 
-/// One frame of model `a` by `path`.
+/// One frame of model `a` by `path`; `radius` is a chain's [`safe_radius`].
 #[inline(always)]
 fn step_by(
     a: &Arrays<'_>,
     path: Path,
+    radius: f32,
     f: &mut Forward,
     x: &[f32],
     first: bool,
@@ -79,20 +80,28 @@ fn step_by(
     match path {
         Path::Dense => step(a, f, x, first, scratch),
         Path::Banded(band) => banded_step(a, band as usize, f, x, first, scratch),
-        Path::Chain(1) => chain_step::<1, false>(a, f, x, first, scratch),
-        Path::Chain(_) => chain_step::<2, false>(a, f, x, first, scratch),
-        Path::ChainTiny(1) => chain_step::<1, true>(a, f, x, first, scratch),
-        Path::ChainTiny(_) => chain_step::<2, true>(a, f, x, first, scratch),
+        Path::Chain(1) => chain_step::<1, false>(a, f, x, first, radius, scratch),
+        Path::Chain(_) => chain_step::<2, false>(a, f, x, first, radius, scratch),
+        Path::ChainZeros(1) => chain_step::<1, true>(a, f, x, first, radius, scratch),
+        Path::ChainZeros(_) => chain_step::<2, true>(a, f, x, first, radius, scratch),
         Path::Log => log_step(a, f, x, first),
     }
+}
+
+/// One frame of model `a`, its path found from its arrays (no `Place`).
+fn step_found(a: &Arrays<'_>, f: &mut Forward, x: &[f32], first: bool) {
+    let path = Path::of_arrays(a);
+    let radius = match path {
+        Path::Chain(_) | Path::ChainZeros(_) => safe_radius(a),
+        _ => 0.0,
+    };
+    step_by(a, path, radius, f, x, first, &mut Scratch::new())
 }
 
 /// One frame of the forward recursion for one model; `first` for the demo's first frame.
 pub fn forward_step(m: &ModelView<'_>, f: &mut Forward, x: &[f32], first: bool) {
     match Arrays::of(m) {
-        Some(a) if x.len() >= a.d => {
-            step_by(&a, Path::of_arrays(&a), f, x, first, &mut Scratch::new())
-        }
+        Some(a) if x.len() >= a.d => step_found(&a, f, x, first),
         Some(_) => {}
         None => step_unaligned(m, f, x, first),
     }
@@ -132,7 +141,7 @@ fn step_unaligned(m: &ModelView<'_>, f: &mut Forward, x: &[f32], first: bool) {
         log_norm: s(5),
     };
     if a.complete() && x.len() >= a.d {
-        step_by(&a, Path::of_arrays(&a), f, x, first, &mut Scratch::new());
+        step_found(&a, f, x, first);
     }
 }
 
@@ -161,6 +170,8 @@ struct Place {
     n: u8,
     d: u8,
     path: Path,
+    /// A chain's [`safe_radius`].
+    radius: f32,
 }
 
 impl Place {
@@ -169,6 +180,7 @@ impl Place {
         n: 0,
         d: 0,
         path: Path::Log,
+        radius: 0.0,
     };
 }
 
@@ -196,12 +208,20 @@ impl Scorer {
         self.models = [Forward::new(); MAX_MODELS];
         for (i, p) in self.places.iter_mut().enumerate().take(self.count) {
             *p = match (table.model(i), table.arrays_word(i)) {
-                (Some(m), Some(word)) => Place {
-                    word: word as u32,
-                    n: m.n_states as u8,
-                    d: m.dim as u8,
-                    path: Path::of_view(&m),
-                },
+                (Some(m), Some(word)) => {
+                    let path = Path::of_view(&m);
+                    let radius = match (path, Arrays::of(&m)) {
+                        (Path::Chain(_) | Path::ChainZeros(_), Some(a)) => safe_radius(&a),
+                        _ => 0.0,
+                    };
+                    Place {
+                        word: word as u32,
+                        n: m.n_states as u8,
+                        d: m.dim as u8,
+                        path,
+                        radius,
+                    }
+                }
                 _ => Place::NONE,
             };
         }
@@ -222,7 +242,9 @@ impl Scorer {
             let fast =
                 words.and_then(|w| Arrays::at(w, p.word as usize, p.n as usize, p.d as usize));
             match fast {
-                Some(a) if x.len() >= a.d => step_by(&a, p.path, f, x, first, &mut scratch),
+                Some(a) if x.len() >= a.d => {
+                    step_by(&a, p.path, p.radius, f, x, first, &mut scratch)
+                }
                 Some(_) => {}
                 None => {
                     if let Some(m) = table.model(i) {

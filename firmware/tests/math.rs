@@ -2,6 +2,7 @@
 //! scorer uses them: ln of scales c_t in (1e-30, 16] and of shares down to subnormals; exp of log-density
 //! differences <= 0. And why neither libm's nor micromath's is used.
 
+use marionette_firmware::log_add::{log_add, DEAD};
 use marionette_firmware::math::{exp, ln};
 
 fn worst<F: Fn(f32) -> f32, G: Fn(f64) -> f64>(f: F, g: G, xs: impl Iterator<Item = f32>) -> f64 {
@@ -43,6 +44,41 @@ fn the_scorers_exp_and_ln_are_accurate() {
             "exp({x}): {a} vs {b}"
         );
     }
+}
+
+#[test]
+fn log_add_is_within_its_bound() {
+    // Every difference the table covers (and beyond), at the magnitudes a chain's values have between
+    // two shifts: the error is the table's (1.6e-7) plus a few ulp of the terms (the f32 rounding any
+    // sum of them has).
+    let mut worst_table = 0.0f64;
+    for k in 0..40_000 {
+        let d = -20.0 + 40.0 * k as f64 / 40_000.0;
+        for a in [0.0f32, -3.7, 12.5, -60.25, -400.0] {
+            let b = (a as f64 + d) as f32;
+            let want = {
+                let (a, b) = (a as f64, b as f64);
+                let m = a.max(b);
+                m + ((a - m).exp() + (b - m).exp()).ln()
+            };
+            let got = log_add(a, b) as f64;
+            let ulp = f32::EPSILON as f64 * (a.abs().max(b.abs()) as f64).max(1.0);
+            let err = (got - want).abs();
+            assert!(
+                err <= 2.5e-7 + 2.0 * ulp,
+                "log_add({a}, {b}) = {got}, want {want}"
+            );
+            if a == 0.0 {
+                worst_table = worst_table.max(err);
+            }
+        }
+    }
+    println!("log_add abs error, a = 0: {worst_table:.2e}");
+    // Dead terms: finite, never counted, no NaN.
+    assert_eq!(log_add(DEAD, DEAD), DEAD);
+    assert_eq!(log_add(-5.0, DEAD), -5.0);
+    assert_eq!(log_add(DEAD, -5.0), -5.0);
+    assert_eq!(log_add(-1e30, 3.0), 3.0);
 }
 
 #[test]

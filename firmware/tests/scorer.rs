@@ -116,10 +116,10 @@ fn ties_rank_by_model_id() {
 
 #[test]
 fn ram_per_scorer_is_the_forward_state_only() {
-    // 64 models × ((16 alphas + log-likelihood + a chain's scale + modes) × 4 bytes + an 8-byte place in
+    // 64 models × ((16 alphas + log-likelihood + modes + a chain's reach) × 4 bytes + a 12-byte place in
     // the table), counters.
     let size = std::mem::size_of::<Scorer>();
-    assert!(size <= 64 * (19 * 4 + 8) + 16, "{size}");
+    assert!(size <= 64 * (19 * 4 + 12) + 16, "{size}");
 }
 
 #[test]
@@ -252,22 +252,14 @@ fn banded_models_keep_the_shares_f32_would_lose() {
         }
         let (got, want) = (score_sequence(&m, &x), hmm.reference_log_likelihood(&x));
         assert!(agree(got, want), "case {case}: {got} vs {want}");
-        // The banded step ran (some states linear at every frame) and kept some shares as their ln.
+        // Streamed frame by frame, the forward state gives the same figure bit for bit, and every state
+        // the chain has reached stays in the log domain, however far behind the chain it is.
         let mut f = marionette_firmware::Forward::new();
-        let mut kept = 0;
         for (t, v) in x.chunks_exact(2).enumerate() {
             marionette_firmware::forward_step(&m, &mut f, v, t == 0);
-            assert_ne!(
-                f.log_states(),
-                0x3ff,
-                "case {case} frame {t}: wholly in the log domain"
-            );
-            kept += (f.log_states() != 0) as usize;
+            assert!(f.log_likelihood().is_finite(), "case {case} frame {t}");
         }
-        assert!(
-            kept > 10,
-            "case {case}: {kept} frames kept shares as their ln"
-        );
+        assert_eq!(f.log_states(), 0x3ff, "case {case}");
         assert_eq!(f.log_likelihood().to_bits(), got.to_bits());
     }
 }
@@ -298,5 +290,41 @@ fn banded_models_match_the_reference_on_their_own_and_other_data() {
             );
             assert!(agree(got, want), "case {case} n {n} d {d}: {got} vs {want}");
         }
+    }
+}
+
+#[test]
+fn chains_stay_within_the_bound_over_long_demonstrations() {
+    // 3,000 frames walking through the chain and back to its start over and over (a left-to-right model
+    // cannot go back: its early states fall behind by hundreds of nats and are needed again). The
+    // chain step's error grows at most linearly in the frames: log_add within ~1e-6 per call, and the
+    // f32 log-likelihood rounded by half an ulp at each of its T / 8 shifts. The bound checked,
+    // 1e-2 + 2e-6 T + (T / 8) (eps / 2) |ll|, is far inside the agreement tolerance (1e-3 |ll|).
+    let mut rng = Rng(41);
+    for (case, skip) in [(0, false), (1, true)] {
+        let hmm = banded(&mut rng, 10, 2, skip);
+        let bytes = table_of(std::slice::from_ref(&hmm));
+        let table = ModelTable::parse(&bytes).unwrap();
+        let m = table.model(0).unwrap();
+        let frames = 3000;
+        let mut x: Vec<f32> = vec![];
+        for t in 0..frames {
+            let s = (t / 7) % 10;
+            let wobble = ((t * 37) % 11) as f32 * 0.05;
+            x.extend([
+                hmm.means[s * 2] as f32 + wobble,
+                hmm.means[s * 2 + 1] as f32 - wobble,
+            ]);
+        }
+        let (got, want) = (score_sequence(&m, &x), hmm.reference_log_likelihood(&x));
+        let err = (got as f64 - want).abs();
+        println!("case {case}: {frames} frames, ll {want:.3}, error {err:.2e}");
+        assert!(agree(got, want), "case {case}: {got} vs {want}");
+        let shifts = frames as f64 / 8.0;
+        let bound = 1e-2 + 2e-6 * frames as f64 + shifts * f32::EPSILON as f64 / 2.0 * want.abs();
+        assert!(
+            err <= bound,
+            "case {case}: error {err} over {frames} frames (bound {bound})"
+        );
     }
 }
