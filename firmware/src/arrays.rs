@@ -35,9 +35,13 @@ impl<'a> Arrays<'a> {
         })
     }
 
-    /// The arrays of a model of `n` states in `d` dimensions starting at word `at` of an aligned table.
+    /// The arrays of a model of `n` states in `d` dimensions starting at word `at` of an aligned table
+    /// (`None` for `n` 0, a place with no model).
     #[inline(always)]
     pub(crate) fn at(words: &'a [f32], at: usize, n: usize, d: usize) -> Option<Self> {
+        if n == 0 {
+            return None;
+        }
         let p = d * (d + 1) / 2;
         let w = words.get(at..)?;
         let (log_init, w) = w.split_at_checked(n)?;

@@ -24,7 +24,7 @@ use crate::kernels::{log_densities, MAX_QUADRATIC};
 use crate::log_add::{log_add, DEAD, NO_PATH};
 
 /// Frames between two shifts of the values (see the module docs).
-const SHIFT_EVERY: u8 = 8;
+const SHIFT_EVERY: u16 = 8;
 
 /// True when a transition of the band is an exact zero (the table's `LOG_ZERO`), so that the chain step
 /// must make it `-inf` (`at(k)` is `ln a_k`, row-major).
@@ -68,7 +68,7 @@ pub(crate) fn chain_step<const B: usize, const ZEROS: bool>(
         return first_frame(a, f, x);
     }
     let open = (f.open as usize + B).min(n);
-    f.open = open as u8;
+    f.open = open as u16;
     f.log_states = all_states(open);
     let near = x.iter().all(|v| v.abs() <= radius);
     match (
@@ -195,7 +195,7 @@ fn first_frame(a: &Arrays<'_>, f: &mut Forward, x: &[f32]) {
         // No initial state (a validated table has one): every state open, as after no path.
         open = n;
     }
-    f.open = open as u8;
+    f.open = open as u16;
     f.log_states = all_states(open);
     f.linear_states = 0;
     shift(f);

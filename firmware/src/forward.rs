@@ -49,9 +49,10 @@ pub struct Forward {
     /// Chains ([`crate::chain`]): the states below this can be non-zero and their `alpha` is
     /// `ln alpha_j - log_likelihood`, not normalised (the log-likelihood adds their log-sum-exp); 0 for
     /// the other steps.
-    pub(crate) open: u8,
-    /// Chains: frames since their values were last shifted.
-    pub(crate) age: u8,
+    pub(crate) open: u16,
+    /// Chains: frames since their values were last shifted. (`open` and `age` are u16 so that the
+    /// struct has no padding: an array of them is then cleared in place, with no temporary.)
+    pub(crate) age: u16,
 }
 
 impl Forward {

@@ -16,6 +16,9 @@ pub use crate::forward::{Forward, MIN_SCALE};
 /// How a model's frames are computed, from its transitions.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub(crate) enum Path {
+    /// Anything else: wholly in the log domain. (First: a `Place::NONE` is all zero bits, so that a new
+    /// `Scorer` is a zeroed block, built in place.)
+    Log,
     /// Every transition at least `MIN_DENSE_TRANSITION`: the dense scaled step.
     Dense,
     /// No backward transition, no jump beyond the band: the banded scaled step.
@@ -24,8 +27,6 @@ pub(crate) enum Path {
     Chain(u8),
     /// A chain with an exact zero among its band's transitions: the chain step, checking its terms.
     ChainZeros(u8),
-    /// Anything else: wholly in the log domain.
-    Log,
 }
 
 impl Path {
@@ -175,8 +176,9 @@ struct Place {
 }
 
 impl Place {
+    /// No model (`n` 0: `Arrays::at` finds none).
     const NONE: Self = Self {
-        word: u32::MAX,
+        word: 0,
         n: 0,
         d: 0,
         path: Path::Log,
