@@ -53,10 +53,25 @@ static mut SERIAL_PORT: SerialPort = SerialPort::new();
 /// loop runs, so the loop's stack holds only what a request needs.
 #[link_section = ".uninit.device"]
 static mut DEVICE: MaybeUninit<Controller> = MaybeUninit::uninit();
+/// The serial link with its transmit queue (2 KiB), outside the stack for the same reason.
+#[link_section = ".uninit.serial"]
+static mut SERIAL: MaybeUninit<uart::Serial> = MaybeUninit::uninit();
 
 #[entry]
 fn main() -> ! {
-    let (device, mut serial, mut can, watchdog) = boot();
+    let (device, serial, can, watchdog) = boot();
+    serve(device, serial, can, watchdog)
+}
+
+/// The main loop. Not inlined, and `boot` not either: `main`'s own frame holds neither's temporaries, so
+/// the deepest the stack goes is `boot`'s frame or the loop's, not both (`stack.sh` measures it).
+#[inline(never)]
+fn serve(
+    device: &'static mut Controller,
+    serial: &'static mut uart::Serial,
+    mut can: Option<&'static mut can::CanLink>,
+    watchdog: watchdog::Watchdog,
+) -> ! {
     // Safety: the only reference to SERIAL_PORT; nothing else (no interrupt) uses it.
     let serial_port = unsafe { &mut *core::ptr::addr_of_mut!(SERIAL_PORT) };
     let mut bytes = [0u8; READ_PER_PASS];
@@ -65,7 +80,7 @@ fn main() -> ! {
         // A few bytes per pass, then the player: at most two feature frames are scored between servo
         // frames (READ_PER_PASS), so `tick` keeps its 20 ms schedule even on the largest table.
         let n = serial.read(&mut bytes);
-        serial_port.feed(device, &bytes[..n], &mut serial);
+        serial_port.feed(device, &bytes[..n], serial);
         device.tick();
         if let Some(can) = can.as_mut() {
             can.poll(device);
@@ -84,7 +99,7 @@ fn main() -> ! {
 #[inline(never)]
 fn boot() -> (
     &'static mut Controller,
-    uart::Serial,
+    &'static mut uart::Serial,
     Option<&'static mut can::CanLink>,
     watchdog::Watchdog,
 ) {
@@ -117,7 +132,9 @@ fn boot() -> (
     gpio::servo_outputs_on();
     gpio::serial_pins();
     gpio::can_pins();
-    let serial = uart::Serial::start(dp.USART3, &clocks);
+    // Safety: as DEVICE above: `boot` runs once, so this is the only reference to SERIAL.
+    let serial_slot = unsafe { &mut *core::ptr::addr_of_mut!(SERIAL) };
+    let serial = serial_slot.write(uart::Serial::start(dp.USART3, &clocks));
     let can = can::CanLink::start(&clocks);
     device.set_info(DeviceInfo {
         board: heapless::String::try_from(pins::BOARD_NAME).unwrap_or_default(),
