@@ -228,8 +228,10 @@ pub struct TeachArgs {
     camera: Option<PathBuf>,
     /// The memory rejects from now on (recorded in it): every model table written from it carries its
     /// concepts' rejection thresholds, so the device answers "none of the concepts" where the best concept
-    /// scores below its threshold (host/README.md, Rejection). A memory that records it keeps rejecting
-    /// without the flag.
+    /// scores below its threshold (host/README.md, Rejection). When the robot rejects a demonstration, the
+    /// teacher is asked first whether it is a new concept: yes makes one with no guess to punish, no lets
+    /// the robot guess as it would without rejection. A memory that records it keeps rejecting without the
+    /// flag.
     #[arg(long)]
     reject: bool,
 }
@@ -282,8 +284,20 @@ pub fn run_teach(a: &TeachArgs, config: &LearnerConfig, features: &FeatureConfig
         .iter()
         .filter(|&&r| r > 0)
         .count();
+    let punished: usize = summary.punishments.iter().sum();
+    let asked = summary.asked_new.iter().flatten().count();
+    let said_new = summary
+        .asked_new
+        .iter()
+        .filter(|a| **a == Some(true))
+        .count();
+    let question = if asked > 0 {
+        format!("; asked \"a new concept?\" {asked} times (yes {said_new})")
+    } else {
+        String::new()
+    };
     println!(
-        "taught demos {}..{} of {}: first guess rewarded {rewarded} times; {} concepts, WM {}, LTM {}; memory {}",
+        "taught demos {}..{} of {}: first guess rewarded {rewarded} times, {punished} punishments{question}; {} concepts, WM {}, LTM {}; memory {}",
         summary.first_demo,
         summary.first_demo + summary.learned,
         a.data.display(),

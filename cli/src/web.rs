@@ -42,6 +42,12 @@ pub struct WebArgs {
     /// performances and babbling wait that much less.
     #[arg(long, default_value_t = 1.0)]
     speed: f64,
+    /// The memory rejects from now on (recorded in it, as `teach --reject`): the device answers "none of
+    /// the concepts" where the best concept scores below its threshold, and the page then asks first
+    /// whether the drawing is a new concept (No lets the robot guess). A memory that records it keeps
+    /// rejecting without the flag.
+    #[arg(long)]
+    reject: bool,
     /// The device reports its guess every this many frames while a stroke is drawn (0: never).
     #[arg(long, default_value_t = 4)]
     report_every: u16,
@@ -70,7 +76,12 @@ pub fn run_web(a: &WebArgs) -> Result<()> {
     if let Some(r) = &a.record {
         outputs.claim_in_place(r)?;
     }
-    let memory = open_memory(&a.memory, &learner, a.seed)?;
+    let mut memory = open_memory(&a.memory, &learner, a.seed)?;
+    if a.reject {
+        memory
+            .reject
+            .get_or_insert_with(marionette_host::learner::reject::RejectConfig::default);
+    }
     let recording = a.record.as_deref().map(Recording::open).transpose()?;
     let mut robot = DeviceRobot::new(a.link.connect()?);
     robot.speed = a.speed;

@@ -8,8 +8,9 @@ use marionette_host::data::{self, jsonl, FeatureConfig};
 use marionette_host::hmm::Sequence;
 use marionette_host::learner::reject::{self, Thresholds};
 use marionette_host::learner::{Learner, Memory};
+use marionette_host::teach::{Entry, Journal};
 use marionette_link::{self as link, ClientConfig, Signer};
-use marionette_tests::{ok, recall, recall_json_of, split, start_owned, teach};
+use marionette_tests::{marionette, ok, recall, recall_json_of, split, start_owned, teach};
 
 /// How far the device's f32 per-frame score of a prefix of `frames` frames may be from the host's f64 one:
 /// the device/host agreement test's 1e-3 relative or 1e-2 absolute on the log-likelihood.
@@ -190,4 +191,218 @@ fn a_device_taught_with_reject_answers_unknown_for_a_concept_never_taught_as_the
     // A rejected demo counts as not recognised.
     let accuracy = own["accuracy"].as_f64().unwrap();
     assert!(accuracy <= (taught_n - taught_rejected) as f64 / test_demos.len() as f64 + 1e-9);
+}
+
+/// The entries of `journal`'s last session.
+fn last_session(journal: &std::path::Path) -> Vec<Entry> {
+    let all = Journal::read(journal).unwrap();
+    let start = all
+        .iter()
+        .rposition(|e| matches!(e, Entry::Session { .. }))
+        .unwrap();
+    all[start..].to_vec()
+}
+
+/// Punishments of demo `k` in `entries`.
+fn punished(entries: &[Entry], k: usize) -> usize {
+    entries
+        .iter()
+        .filter(|e| matches!(e, Entry::Judgment { demo, reward: false, .. } if *demo == k))
+        .count()
+}
+
+/// `teach --reject` through hil-sim: when the device rejects a demo, the teacher is asked first whether it
+/// is a new concept; a new concept so made costs no punishment, a known concept said not to be new is
+/// guessed and rewarded. A session killed after the answer was journaled resumes without asking again:
+/// the resumed teacher (a terminal whose only line is the concept's name) is never asked the question.
+#[test]
+fn teach_with_reject_asks_if_a_rejected_demo_is_new_and_a_resume_replays_the_answer() {
+    let dir = tempfile::tempdir().unwrap();
+    let fold = 0;
+    let (train, _) = split(dir.path(), fold);
+    let unseen = "circle";
+    let all = data::load(&train).unwrap();
+    let taught: Vec<_> = all
+        .iter()
+        .filter(|d| d.concept != unseen)
+        .cloned()
+        .collect();
+    let first = dir.path().join("taught.jsonl");
+    jsonl::save(&first, &taught).unwrap();
+    let sim = start_owned(&[] as &[&str]);
+    let port = sim.serial().display().to_string();
+    let memory = dir.path().join("memory.json");
+    let journal = Journal::path_for(&memory);
+    let out = ok(
+        teach(&port, false, &first, &memory, fold, &["--reject"])
+            .env("MARIONETTE_KEY", &sim.key)
+            .output()
+            .unwrap(),
+        "teach",
+    );
+    let said = String::from_utf8_lossy(&out.stdout).to_string();
+    let entries = last_session(&journal);
+    let asked: Vec<(usize, bool)> = entries
+        .iter()
+        .filter_map(|e| match e {
+            Entry::Unknown { demo, new } => Some((*demo, *new)),
+            _ => None,
+        })
+        .collect();
+    let new_ones: Vec<usize> = asked.iter().filter(|a| a.1).map(|a| a.0).collect();
+    // Concepts made after the question (the oracle says new only of a meaning it does not know) cost no
+    // punishment; a new concept's first demo the device did not reject is searched as before.
+    let before = Memory::load(&memory).unwrap();
+    let named: Vec<usize> = entries
+        .iter()
+        .filter_map(|e| match e {
+            Entry::Name { demo, .. } => Some(*demo),
+            _ => None,
+        })
+        .collect();
+    assert_eq!(named.len(), before.concepts.len());
+    assert!(new_ones.iter().all(|k| named.contains(k)), "{asked:?}");
+    assert!(2 * new_ones.len() >= named.len() - 1, "{asked:?}");
+    for &k in &new_ones {
+        assert_eq!(punished(&entries, k), 0, "demo {k}");
+    }
+    // A taught concept's demo the device rejected, said not to be new, is guessed and rewarded.
+    for &(k, new) in asked.iter().filter(|a| !a.1) {
+        let rewarded = entries
+            .iter()
+            .any(|e| matches!(e, Entry::Judgment { demo, reward: true, .. } if *demo == k));
+        assert!(rewarded && !new, "demo {k}");
+    }
+    let total: usize = (0..taught.len()).map(|k| punished(&entries, k)).sum();
+    assert!(
+        said.contains(&format!("{total} punishments"))
+            && said.contains(&format!(
+                "asked \"a new concept?\" {} times (yes {})",
+                asked.len(),
+                new_ones.len()
+            )),
+        "{said}"
+    );
+
+    // A demo of the unseen concept the host (deciding as the device does) rejects.
+    let learner = Learner {
+        memory: before.clone(),
+    };
+    let th = Thresholds::of_memory(&before);
+    let feats = FeatureConfig::default();
+    let circle = all
+        .iter()
+        .filter(|d| d.concept == unseen)
+        .find(|d| {
+            let x = feats.extract(d);
+            reject::decide(&before, &th, &learner.score(&x), x.len()).slack < -0.05
+        })
+        .expect("a circle the memory rejects")
+        .clone();
+    let second = dir.path().join("circle.jsonl");
+    jsonl::save(&second, std::slice::from_ref(&circle)).unwrap();
+    let saved = std::fs::read(&memory).unwrap();
+    let journal_before = std::fs::read(&journal).unwrap();
+    let out = ok(
+        teach(&port, false, &second, &memory, fold, &[])
+            .env("MARIONETTE_KEY", &sim.key)
+            .output()
+            .unwrap(),
+        "teach the circle",
+    );
+    assert!(
+        String::from_utf8_lossy(&out.stdout)
+            .contains("0 punishments; asked \"a new concept?\" 1 times (yes 1)"),
+        "{}",
+        String::from_utf8_lossy(&out.stdout)
+    );
+    let whole = Memory::load(&memory).unwrap();
+    assert_eq!(whole.concepts.len(), before.concepts.len() + 1);
+    let entries = last_session(&journal);
+    assert!(
+        matches!(
+            entries.as_slice(),
+            [
+                Entry::Session { .. },
+                Entry::Scores { .. },
+                Entry::Unknown { demo: 0, new: true },
+                Entry::Name { .. },
+                ..,
+                Entry::Learned { demo: 0 }
+            ]
+        ),
+        "{entries:?}"
+    );
+
+    // The kill: after the answer was journaled, before the name. The memory is the one before the demo.
+    std::fs::write(&memory, &saved).unwrap();
+    let mut cut = journal_before.clone();
+    let kept = Journal::read(&journal).unwrap();
+    let answered = kept
+        .iter()
+        .rposition(|e| matches!(e, Entry::Unknown { .. }))
+        .unwrap();
+    for e in &kept[Journal::parse(&journal, &journal_before).unwrap().len()..=answered] {
+        cut.extend(serde_json::to_vec(e).unwrap());
+        cut.push(b'\n');
+    }
+    std::fs::write(&journal, &cut).unwrap();
+    let mut resume = marionette();
+    resume
+        .args([
+            "teach",
+            "--port",
+            &port,
+            "--teacher",
+            "terminal",
+            "--resume",
+        ])
+        .args(["--timeout-ms", "2000"])
+        .arg("--data")
+        .arg(&second)
+        .arg("--memory")
+        .arg(&memory)
+        .env("MARIONETTE_KEY", &sim.key)
+        .stdin(std::process::Stdio::piped())
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped());
+    let mut child = resume.spawn().unwrap();
+    // Asked the question instead of replaying it, the terminal would take this line for no answer and
+    // then punish every guess (end of input) and name the concept by its default.
+    std::io::Write::write_all(
+        &mut child.stdin.take().unwrap(),
+        format!("{unseen}\n").as_bytes(),
+    )
+    .unwrap();
+    let out = ok(child.wait_with_output().unwrap(), "teach --resume");
+    let asked = String::from_utf8_lossy(&out.stderr);
+    assert!(!asked.contains("Is it a new concept?"), "{asked}");
+    assert_eq!(Memory::load(&memory).unwrap(), whole);
+    let entries = last_session(&journal);
+    assert_eq!(punished(&entries, 0), 0);
+    assert_eq!(
+        entries
+            .iter()
+            .filter(|e| matches!(e, Entry::Unknown { .. }))
+            .count(),
+        1,
+        "{entries:?}"
+    );
+    println!(
+        "teach --reject of {} demos: asked {} times, {} of {} new concepts with no punishment, {total} punishments; \
+         the unseen circle: asked once, new, 0 punishments, replayed on resume",
+        taught.len(),
+        asked_count(&said),
+        new_ones.len(),
+        named.len()
+    );
+}
+
+/// The question count `teach` printed.
+fn asked_count(said: &str) -> String {
+    said.split("asked \"a new concept?\" ")
+        .nth(1)
+        .and_then(|s| s.split(' ').next())
+        .unwrap_or("0")
+        .to_string()
 }

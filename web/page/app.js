@@ -298,7 +298,7 @@ function chart(history) {
 
 function setPhase(phase) {
   state.phase = phase;
-  $("judge").hidden = phase !== "judge";
+  $("judge").hidden = phase !== "judge" && phase !== "new";
   $("nameform").hidden = phase !== "name";
   area.classList.toggle("wait", phase !== "draw");
   $("undo").disabled = !(phase === "draw" && state.can_undo);
@@ -308,6 +308,7 @@ function setPhase(phase) {
       : `Draw a sign in the box (demonstration ${state.demo + 1}).`,
     busy: "The robot is thinking…",
     judge: "Does the robot's guess mean what you drew? Yes or No (keys Y / N).",
+    new: "Is it a new concept? Yes, or No to let the robot guess (keys Y / N).",
     name: "Name the new concept.",
     stopped: "The session stopped (see below); the server ends. Start it again with --resume to go on.",
   }[phase];
@@ -354,6 +355,10 @@ function handle(m) {
     case "babbling":
       showBabbling(m);
       break;
+    case "ask_new":
+      $("guess").textContent = "The robot knows none of its concepts in this sign. Is it a new one?";
+      clearPerform();
+      break;
     case "ask_name":
       askedName = m.concept;
       $("guess").textContent = "The robot does not know this sign yet.";
@@ -369,7 +374,10 @@ function handle(m) {
       drawArea();
       break;
     case "recognised":
-      $("guess").textContent = m.concept == null ? "The robot knows no concept yet." : `The robot recognises “${m.name}”.`;
+      $("guess").textContent =
+        m.concept != null ? `The robot recognises “${m.name}”.`
+        : m.unknown ? "The robot knows none of its concepts in this sign."
+        : "The robot knows no concept yet.";
       perform(m.path);
       break;
     case "memory":
@@ -390,7 +398,7 @@ function handle(m) {
 // --- the person's answers ------------------------------------------------------------------------------------------
 
 function answer(yes) {
-  if (state.phase !== "judge") return;
+  if (state.phase !== "judge" && state.phase !== "new") return;
   send({ type: "answer", yes });
   setPhase("busy");
 }

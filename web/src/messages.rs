@@ -51,6 +51,8 @@ pub enum Phase {
     Judge,
     /// A new concept's name.
     Name,
+    /// Yes or No: is a demonstration the robot knows none of its concepts in a new concept?
+    New,
 }
 
 /// To the page.
@@ -139,6 +141,13 @@ pub enum ToPage {
         /// Wall time left, estimated from the pace so far (s); unknown at the start.
         left_s: Option<f64>,
     },
+    /// The robot knows none of its concepts in the demonstration (its memory rejects, and no concept's
+    /// threshold is met): is it a new concept? Yes makes one (its name is asked next), No lets the robot
+    /// guess.
+    AskNew {
+        /// The demonstration.
+        demo: usize,
+    },
     /// The robot made a new concept of the demonstration: name it.
     AskName {
         /// The demonstration.
@@ -164,8 +173,10 @@ pub enum ToPage {
     },
     /// Recall mode: what the robot recognised (and performed).
     Recognised {
-        /// The concept, when the memory has any.
+        /// The concept, when the memory has any and the robot knows one in the stroke.
         concept: Option<u32>,
+        /// The robot knows concepts but none of them in the stroke (its memory rejects).
+        unknown: bool,
         /// Its name.
         name: String,
         /// Its model's generated path.

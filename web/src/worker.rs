@@ -8,6 +8,7 @@ use std::collections::HashMap;
 use std::sync::mpsc::Receiver;
 
 use marionette_host::data::{Demo, Point};
+use marionette_host::learner::reject::{self, Thresholds};
 use marionette_host::learner::{ConceptId, Judgment, Learner, Memory, ModelId, Teacher};
 use marionette_host::teach::{EarlyGuess, Session, SessionError};
 
@@ -200,7 +201,7 @@ impl Worker<'_, '_> {
         let scores = scores.filter(|_| same);
         let settled = scores
             .as_ref()
-            .and_then(|s| device_answer(self.session.memory(), s))
+            .and_then(|s| device_answer(self.session.memory(), s, x.len()))
             .and_then(|c| settled(&early, x.len(), c));
         self.out.send(ToPage::Stroke { points, settled });
         if self.recall {
@@ -240,14 +241,6 @@ impl Worker<'_, '_> {
         }
     }
 
-    /// The concept the learner's recall names from `scores` (by the memory's rules).
-    fn recognise(&self, scores: &[(ModelId, f64)]) -> Option<ConceptId> {
-        let learner = Learner {
-            memory: self.session.memory().clone(),
-        };
-        learner.recall_scored(scores).map(|r| r.concept)
-    }
-
     fn recall_stroke(
         &mut self,
         demo: &Demo,
@@ -262,9 +255,12 @@ impl Worker<'_, '_> {
                 self.session.robot().score(&x)?
             }
         };
-        let Some(concept) = self.recognise(&scores) else {
+        let frames = self.session.features().extract(demo).len();
+        let answer = device_answer(self.session.memory(), &scores, frames);
+        let Some(Some(concept)) = answer else {
             self.out.send(ToPage::Recognised {
                 concept: None,
+                unknown: answer.is_some(),
                 name: String::new(),
                 path: Vec::new(),
                 performed: false,
@@ -277,6 +273,7 @@ impl Worker<'_, '_> {
         let performed = self.session.robot().perform(concept)?;
         self.out.send(ToPage::Recognised {
             concept: Some(concept),
+            unknown: false,
             name,
             path,
             performed,
@@ -341,14 +338,24 @@ impl Worker<'_, '_> {
     }
 }
 
-/// The device's own answer for a whole stroke of `scores`: the concept its early guesses settle on or not.
-/// The model table carries the memory's recall rule, so the device ranks as the memory's own recall does.
-pub fn device_answer(memory: &Memory, scores: &[(ModelId, f64)]) -> Option<ConceptId> {
+/// The device's own answer for a whole stroke of `frames` frames scored `scores`, which its early guesses
+/// settle on or not: `None` when no model was scored; `Some(None)` when it knows none of its concepts (a
+/// memory that rejects: the table carries its thresholds). The model table carries the memory's recall
+/// rule and rejection, so the device decides as [`reject::decide`] does.
+pub fn device_answer(
+    memory: &Memory,
+    scores: &[(ModelId, f64)],
+    frames: usize,
+) -> Option<Option<ConceptId>> {
+    if memory.reject.is_some() {
+        let d = reject::decide(memory, &Thresholds::of_memory(memory), scores, frames);
+        return d.best.map(|_| d.recognized);
+    }
     Learner {
         memory: memory.clone(),
     }
     .recall_scored(scores)
-    .map(|r| r.concept)
+    .map(|r| Some(r.concept))
 }
 
 fn name_of(memory: &Memory, c: ConceptId) -> String {
@@ -357,16 +364,20 @@ fn name_of(memory: &Memory, c: ConceptId) -> String {
         .map_or_else(|| format!("concept {c}"), |c| c.name.clone())
 }
 
-/// The fraction of a stroke of `frames` frames after which the early guesses named `last` and nothing
-/// else: the frames of the first guess of the final run of `last`, over `frames`. `None` without guesses;
-/// 1 when the last guess was another concept.
-pub fn settled(early: &[(u32, Option<ConceptId>)], frames: usize, last: ConceptId) -> Option<f64> {
+/// The fraction of a stroke of `frames` frames after which the early guesses named `last` (`None`: none
+/// of the concepts) and nothing else: the frames of the first guess of the final run of `last`, over
+/// `frames`. `None` without guesses; 1 when the last guess was another answer.
+pub fn settled(
+    early: &[(u32, Option<ConceptId>)],
+    frames: usize,
+    last: Option<ConceptId>,
+) -> Option<f64> {
     if early.is_empty() || frames == 0 {
         return None;
     }
     let run_start = early
         .iter()
-        .rposition(|g| g.1 != Some(last))
+        .rposition(|g| g.1 != last)
         .map_or(Some(0), |i| (i + 1 < early.len()).then_some(i + 1));
     Some(match run_start {
         Some(i) => early[i].0 as f64 / frames as f64,
@@ -438,6 +449,19 @@ impl Teacher for PageTeacher<'_> {
         }
     }
 
+    fn is_new_concept(&mut self) -> bool {
+        self.ask(Phase::New, ToPage::AskNew { demo: self.demo });
+        loop {
+            match self.next() {
+                FromPage::Answer { yes } => break yes,
+                FromPage::Undo => self.out.send(ToPage::Notice {
+                    text: "answer Yes or No first; Undo takes back a whole demonstration once it is learned".into(),
+                }),
+                _ => {}
+            }
+        }
+    }
+
     fn name_new_concept(&mut self, concept: ConceptId) -> String {
         self.ask(
             Phase::Name,
@@ -479,9 +503,16 @@ mod tests {
     #[test]
     fn a_guess_settles_at_the_start_of_its_last_run() {
         let g = |v: &[(u32, u32)]| v.iter().map(|&(f, c)| (f, Some(c))).collect::<Vec<_>>();
-        assert_eq!(settled(&g(&[(4, 1), (8, 2), (12, 2)]), 16, 2), Some(0.5));
-        assert_eq!(settled(&g(&[(4, 2), (8, 2)]), 10, 2), Some(0.4));
-        assert_eq!(settled(&g(&[(4, 2), (8, 1)]), 10, 2), Some(1.0));
-        assert_eq!(settled(&[], 10, 2), None);
+        assert_eq!(
+            settled(&g(&[(4, 1), (8, 2), (12, 2)]), 16, Some(2)),
+            Some(0.5)
+        );
+        assert_eq!(settled(&g(&[(4, 2), (8, 2)]), 10, Some(2)), Some(0.4));
+        assert_eq!(settled(&g(&[(4, 2), (8, 1)]), 10, Some(2)), Some(1.0));
+        assert_eq!(settled(&[], 10, Some(2)), None);
+        // A rejecting device settles on "none of the concepts" as on any answer.
+        let r = [(4, Some(2)), (8, None), (12, None)];
+        assert_eq!(settled(&r, 16, None), Some(0.5));
+        assert_eq!(settled(&r, 16, Some(2)), Some(1.0));
     }
 }

@@ -7,6 +7,7 @@ use super::consolidate::try_clustering;
 use super::ids::{ConceptId, ModelId};
 use super::memory::{Concept, Memory, Model, ModelKind};
 use super::rank::{rank_concepts, ConceptScore};
+use super::reject;
 use super::{Judgment, LearnerConfig, Rules, Teacher};
 use crate::hmm::{HmmError, Sequence};
 
@@ -24,7 +25,8 @@ pub enum Action {
 /// The record of one learning step.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Outcome {
-    /// The teacher's first reinforcement: +1 reward, −1 punishment, 0 when memory was empty.
+    /// The teacher's first reinforcement: +1 reward, −1 punishment, 0 when nothing was guessed (memory was
+    /// empty, or the teacher said a demo the robot rejected is a new concept).
     pub first_reinforcement: i8,
     /// Punishments before the reward (or before a new concept was made).
     pub punishments: usize,
@@ -96,10 +98,18 @@ impl Learner {
         scores: &[(ModelId, f64)],
         teacher: &mut dyn Teacher,
     ) -> Result<Outcome, HmmError> {
-        let mut outcome = match self.memory.config.rules {
-            Rules::Paper => self.search_paper(x, scores, teacher)?,
-            Rules::AllModels => self.search_concepts(x, scores, teacher)?,
-        };
+        // A memory that rejects asks first whether a demo the robot rejects is a new concept: yes skips
+        // the search and its punishments.
+        let mut outcome =
+            if reject::rejects(&self.memory, scores, x.len()) && teacher.is_new_concept() {
+                self.memory.demos_seen += 1;
+                self.new_concept(x, teacher, 0, 0)?
+            } else {
+                match self.memory.config.rules {
+                    Rules::Paper => self.search_paper(x, scores, teacher)?,
+                    Rules::AllModels => self.search_concepts(x, scores, teacher)?,
+                }
+            };
         if let Some(max) = self.memory.config.max_models {
             outcome
                 .consolidated

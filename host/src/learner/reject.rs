@@ -234,6 +234,18 @@ pub fn decide(
     }
 }
 
+/// Whether the robot rejects a demo of `frames` frames scored `scores` (a device holding `mem`'s tables
+/// answers "none of the concepts"): `mem` rejects ([`Memory::reject`]), some model was scored, and the best
+/// concept is below its threshold. Then the teach search asks the teacher first whether the demo is a new
+/// concept ([`super::Teacher::is_new_concept`]).
+pub fn rejects(mem: &Memory, scores: &[(ModelId, f64)], frames: usize) -> bool {
+    if mem.reject.is_none() {
+        return false;
+    }
+    let d = decide(mem, &Thresholds::of_memory(mem), scores, frames);
+    d.best.is_some() && d.recognized.is_none()
+}
+
 #[cfg(test)]
 mod tests {
     use rand::{Rng, SeedableRng};

@@ -23,6 +23,12 @@ pub trait Teacher {
     fn judge(&mut self, concept: ConceptId) -> Judgment;
     /// The learner made a new concept from the current demonstration; returns a name for it.
     fn name_new_concept(&mut self, concept: ConceptId) -> String;
+    /// The robot knows none of its concepts in the current demonstration (a memory that rejects: no
+    /// concept's threshold is met): is it a new concept? Yes makes one straight away, with no guess to
+    /// punish; no lets the search guess as it would without rejection. A teacher that cannot tell says no.
+    fn is_new_concept(&mut self) -> bool {
+        false
+    }
     /// The session shows the teacher the demonstration it is about to teach (the learner never calls this:
     /// it sees only features). A person made the demo and needs no telling; the oracle reads its `concept`.
     fn shown(&mut self, _demo: &crate::data::Demo) {}
@@ -73,6 +79,12 @@ impl Teacher for OracleTeacher {
         self.present(&demo.concept);
     }
 
+    /// New when no concept it knows means what the current demo means.
+    fn is_new_concept(&mut self) -> bool {
+        let now = self.current.as_deref();
+        !self.meanings.values().any(|m| Some(m.as_str()) == now)
+    }
+
     fn name_new_concept(&mut self, concept: ConceptId) -> String {
         let meaning = self.current.clone().unwrap_or_default();
         self.meanings.insert(concept, meaning.clone());
@@ -118,6 +130,11 @@ impl<T: Teacher> Teacher for NoisyTeacher<T> {
 
     fn name_new_concept(&mut self, concept: ConceptId) -> String {
         self.inner.name_new_concept(concept)
+    }
+
+    /// The question is answered as `inner` answers it: the noise is in the judgments of guesses.
+    fn is_new_concept(&mut self) -> bool {
+        self.inner.is_new_concept()
     }
 
     fn shown(&mut self, demo: &crate::data::Demo) {

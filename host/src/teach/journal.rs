@@ -1,5 +1,5 @@
 //! The session journal (`MEMORY.journal`): every demonstration, the scores the device reported for it and
-//! every judgment are appended (and synced) before they are acted on, so that a killed session resumes
+//! every answer of the teacher (judgments, names, whether a rejected demo is new) are appended (and synced) before they are acted on, so that a killed session resumes
 //! exactly where it was, replaying what the teacher already said instead of asking again.
 
 use std::fs::{File, OpenOptions};
@@ -40,6 +40,14 @@ pub enum Entry {
         concept: ConceptId,
         /// Reward (true) or punishment.
         reward: bool,
+    },
+    /// The robot knew none of its concepts in demo `demo` (its memory rejects) and the teacher said
+    /// whether it is a new concept (journaled before the answer is acted on, like a judgment).
+    Unknown {
+        /// Index in the data file.
+        demo: usize,
+        /// A new concept (no guess follows) or not (the search guesses).
+        new: bool,
     },
     /// The teacher named a new concept.
     Name {

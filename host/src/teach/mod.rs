@@ -63,6 +63,11 @@ pub struct SessionSummary {
     pub first_demo: usize,
     /// The teacher's first reinforcement per demo of this run.
     pub first_reinforcement: Vec<i8>,
+    /// The punishments per demo of this run.
+    pub punishments: Vec<usize>,
+    /// Per demo of this run: the answer to "is this a new concept?" when the robot rejected it (a memory
+    /// that rejects), else `None`.
+    pub asked_new: Vec<Option<bool>>,
     /// Concepts, WM and LTM size at the end.
     pub concepts: usize,
     /// See `concepts`.

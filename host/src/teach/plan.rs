@@ -107,6 +107,7 @@ pub(super) fn plan_file(
         .iter()
         .filter(|e| match e {
             Entry::Scores { demo, .. }
+            | Entry::Unknown { demo, .. }
             | Entry::Judgment { demo, .. }
             | Entry::Name { demo, .. } => *demo == done,
             _ => false,
@@ -208,6 +209,7 @@ pub(super) fn plan_live(
             .filter(|e| match e {
                 Entry::Shown { demo, .. }
                 | Entry::Scores { demo, .. }
+                | Entry::Unknown { demo, .. }
                 | Entry::Judgment { demo, .. }
                 | Entry::Name { demo, .. } => *demo == next,
                 _ => false,

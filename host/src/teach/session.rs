@@ -208,10 +208,12 @@ impl<'r> Session<'r> {
             replay: std::mem::take(&mut self.replay),
             names: &names,
             verbose: self.verbose,
+            asked: None,
             error: None,
         };
         let result = learner.observe_scored(&x, &scores, &mut st);
         let error = st.error.take();
+        let asked = st.asked;
         // The memory comes back whatever happened: a failed step is not saved, so it is not learned.
         self.memory = learner.memory;
         let outcome = result.map_err(|source| SessionError::Learn {
@@ -248,6 +250,8 @@ impl<'r> Session<'r> {
         self.summary
             .first_reinforcement
             .push(outcome.first_reinforcement);
+        self.summary.punishments.push(outcome.punishments);
+        self.summary.asked_new.push(asked);
         self.summary.learned += 1;
         self.next = i + 1;
         self.undoable = self.live.then_some(i);
@@ -296,6 +300,8 @@ impl<'r> Session<'r> {
         self.undoable = None;
         self.summary.learned -= 1;
         self.summary.first_reinforcement.pop();
+        self.summary.punishments.pop();
+        self.summary.asked_new.pop();
         self.robot.sync(&self.memory)?;
         Ok(Some(k))
     }
@@ -358,6 +364,8 @@ struct SessionTeacher<'a> {
     replay: VecDeque<Entry>,
     names: &'a dyn Fn(ConceptId) -> String,
     verbose: bool,
+    /// The answer to "is this a new concept?", when the robot rejected the demo and asked.
+    asked: Option<bool>,
     error: Option<SessionError>,
 }
 
@@ -401,6 +409,33 @@ impl Teacher for SessionTeacher<'_> {
             self.error.get_or_insert(e.into());
         }
         j
+    }
+
+    fn is_new_concept(&mut self) -> bool {
+        match self.replay.front() {
+            Some(&Entry::Unknown { new, .. }) => {
+                self.replay.pop_front();
+                self.asked = Some(new);
+                return new;
+            }
+            // Journaled before the question was asked: the search went on, and its answers replay.
+            Some(Entry::Judgment { .. } | Entry::Name { .. }) => return false,
+            _ => {}
+        }
+        self.replay.clear();
+        if self.verbose {
+            eprintln!("  the robot knows none of its concepts in this demonstration");
+        }
+        let new = self.teacher.is_new_concept();
+        let entry = Entry::Unknown {
+            demo: self.demo,
+            new,
+        };
+        if let Err(e) = self.journal.append(&entry) {
+            self.error.get_or_insert(e.into());
+        }
+        self.asked = Some(new);
+        new
     }
 
     fn name_new_concept(&mut self, concept: ConceptId) -> String {

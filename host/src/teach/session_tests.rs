@@ -73,6 +73,9 @@ impl Teacher for Oracle {
     fn name_new_concept(&mut self, concept: ConceptId) -> String {
         self.inner.name_new_concept(concept)
     }
+    fn is_new_concept(&mut self) -> bool {
+        self.inner.is_new_concept()
+    }
     fn shown(&mut self, demo: &Demo) {
         self.inner.shown(demo)
     }
@@ -83,9 +86,13 @@ impl Teacher for Oracle {
 
 /// Nine demos of three concepts, in an order that punishes, rewards and makes concepts.
 fn demos() -> Vec<Demo> {
+    demos_of(["circle", "rectangle", "chevron"])
+}
+
+/// Three rounds of a demo of each of `pick`, in that order.
+fn demos_of(pick: [&str; 3]) -> Vec<Demo> {
     let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../data/dollar1/relational.jsonl");
     let all = data::load(&path).unwrap();
-    let pick = ["circle", "rectangle", "chevron"];
     let mut out: Vec<Demo> = Vec::new();
     for round in 0..3 {
         for c in pick {
@@ -302,4 +309,161 @@ fn a_resume_puts_a_learned_demo_the_kill_kept_from_the_recording_back_in() {
     live(&path, Start::Resume, &[], None, Some(&record)).unwrap();
     kept.push(last);
     assert_eq!(data::load(&record).unwrap(), kept);
+}
+
+/// The oracle that panics (a kill) when asked its `kill_at_name`-th name, and, when `asks_nothing`, as
+/// soon as it is asked whether a demo is new (a resume must replay that answer).
+struct NamingKilled {
+    inner: Oracle,
+    named: usize,
+    kill_at_name: Option<usize>,
+    asks_nothing: bool,
+    /// Answers "is it new?" always so, when set.
+    says: Option<bool>,
+}
+
+impl Teacher for NamingKilled {
+    fn judge(&mut self, concept: ConceptId) -> Judgment {
+        self.inner.judge(concept)
+    }
+    fn name_new_concept(&mut self, concept: ConceptId) -> String {
+        self.named += 1;
+        if Some(self.named) == self.kill_at_name {
+            panic!("killed");
+        }
+        self.inner.name_new_concept(concept)
+    }
+    fn is_new_concept(&mut self) -> bool {
+        assert!(!self.asks_nothing, "the journaled answer is replayed");
+        let new = self.inner.inner.is_new_concept();
+        self.says.unwrap_or(new)
+    }
+    fn shown(&mut self, demo: &Demo) {
+        self.inner.shown(demo)
+    }
+    fn named(&mut self, concept: ConceptId, name: &str) {
+        self.inner.named(concept, name)
+    }
+}
+
+/// A rejecting memory's live session at `path` (made when missing), taught `demos` after the interrupted
+/// one; returns the memory.
+fn live_rejecting(path: &Path, start: Start, demos: &[Demo], teacher: &mut NamingKilled) -> Memory {
+    let memory = if path.exists() {
+        Memory::load(path).unwrap()
+    } else {
+        let mut m = fresh();
+        m.reject = Some(Default::default());
+        m
+    };
+    let mut robot = HostRobot::default();
+    let mut s =
+        Session::open(&config(path, start), Source::Live, memory, &mut robot, None).unwrap();
+    if let Some(d) = s.take_interrupted() {
+        s.learn(&d, None, teacher).unwrap();
+    }
+    for d in demos {
+        s.learn(d, None, teacher).unwrap();
+    }
+    s.memory().clone()
+}
+
+fn teacher(
+    kill_at_name: Option<usize>,
+    asks_nothing: bool,
+    memory: Option<&Memory>,
+) -> NamingKilled {
+    NamingKilled {
+        inner: memory.map_or_else(|| Oracle::new(None), Oracle::knowing),
+        named: 0,
+        kill_at_name,
+        asks_nothing,
+        says: None,
+    }
+}
+
+#[test]
+fn a_rejecting_session_asks_if_a_rejected_demo_is_new_and_a_resume_replays_the_answer() {
+    // A lone circle exemplar explains a rectangle or a chevron well enough; these two explain no circle.
+    let demos = demos_of(["chevron", "rectangle", "circle"]);
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("m.json");
+    let whole = live_rejecting(&path, Start::Fresh, &demos, &mut teacher(None, false, None));
+    let entries = Journal::read(&Journal::path_for(&path)).unwrap();
+    let asked: Vec<(usize, bool)> = entries
+        .iter()
+        .filter_map(|e| match e {
+            Entry::Unknown { demo, new } => Some((*demo, *new)),
+            _ => None,
+        })
+        .collect();
+    let punished = |k: usize| {
+        entries
+            .iter()
+            .filter(|e| matches!(e, Entry::Judgment { demo, reward: false, .. } if *demo == k))
+            .count()
+    };
+    // The second and third concepts' first demos are rejected: asked, said new, made with no punishment.
+    assert!(
+        asked.contains(&(1, true)) && asked.contains(&(2, true)),
+        "{asked:?}"
+    );
+    assert_eq!((punished(1), punished(2)), (0, 0));
+    assert_eq!(whole.concepts.len(), 3);
+    // A demo of a known concept answered "not new" is guessed and rewarded as without rejection.
+    for &(k, new) in &asked {
+        let rewarded = entries
+            .iter()
+            .any(|e| matches!(e, Entry::Judgment { demo, reward: true, .. } if *demo == k));
+        assert_eq!(rewarded, !new, "demo {k}");
+    }
+
+    // Killed while naming the third concept (after its "new" was journaled): the resume replays the
+    // answer without asking again, and ends with the same memory.
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("m.json");
+    let killed = catch_unwind(AssertUnwindSafe(|| {
+        live_rejecting(
+            &path,
+            Start::Fresh,
+            &demos,
+            &mut teacher(Some(3), false, None),
+        )
+    }));
+    assert!(killed.is_err());
+    let before = Memory::load(&path).unwrap();
+    assert_eq!(before.demos_seen, 2);
+    live_rejecting(
+        &path,
+        Start::Resume,
+        &[],
+        &mut teacher(None, true, Some(&before)),
+    );
+    let resumed = Memory::load(&path).unwrap();
+    let after = live_rejecting(
+        &path,
+        Start::Resume,
+        &demos[3..],
+        &mut teacher(None, false, Some(&resumed)),
+    );
+    assert_eq!(after, whole);
+
+    // A teacher who says "not new" every time: the search guesses as without rejection, to the same memory.
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("m.json");
+    let mut no = teacher(None, false, None);
+    no.says = Some(false);
+    let searched = live_rejecting(&path, Start::Fresh, &demos, &mut no);
+    let plain = live(
+        &dir.path().join("plain.json"),
+        Start::Fresh,
+        &demos,
+        None,
+        None,
+    )
+    .unwrap();
+    assert_eq!(
+        (searched.models, searched.concepts),
+        (plain.models, plain.concepts)
+    );
 }

@@ -54,6 +54,21 @@ impl<R: BufRead, W: Write> Teacher for TerminalTeacher<R, W> {
         }
     }
 
+    fn is_new_concept(&mut self) -> bool {
+        loop {
+            match self
+                .ask("The robot knows none of its concepts in your demonstration. Is it a new concept? [y/n]")
+                .to_lowercase()
+                .as_str()
+            {
+                "y" | "yes" => return true,
+                // No (or nothing): the robot guesses as it would without rejection.
+                "n" | "no" | "" => return false,
+                _ => continue,
+            }
+        }
+    }
+
     fn name_new_concept(&mut self, concept: ConceptId) -> String {
         let default = format!("concept-{concept}");
         let answer = self.ask(&format!(
