@@ -2,7 +2,7 @@
 //! real sessions, wholly in the log domain and the same work for every state:
 //!
 //! `s_j(t) = ln sum_{k <= B} e^(s_{j-k}(t-1) + ln a_{j-k,j}) + log b_j(x_t)`, with `log b_j` the quadratic
-//! form itself (no `exp`) and the log-sum-exp of the `B + 1` terms by [`log_add`] (a table, no `exp`
+//! form itself (no `exp`) and the log-sum-exp of the `B + 1` terms by [`crate::log_add`] (a table, no `exp`
 //! or `ln`). No value can underflow, so nothing is kept in another form and nothing is renormalised
 //! for accuracy; a zero transition or an unreached state is [`DEAD`] (finite: no branch for it).
 //!
@@ -21,7 +21,7 @@ use marionette_protocol::table::MAX_STATES;
 use crate::arrays::{Arrays, Scratch};
 use crate::forward::{all_states, Forward, ZERO_TRANSITION_LOG};
 use crate::kernels::{log_densities, MAX_QUADRATIC};
-use crate::log_add::{log_add, DEAD, NO_PATH};
+use crate::log_add::{log_add_in, softplus_table, DEAD, NO_PATH};
 
 /// Frames between two shifts of the values (see the module docs).
 const SHIFT_EVERY: u16 = 8;
@@ -129,6 +129,7 @@ fn frame<const B: usize, const ZEROS: bool>(
     let (Some(lt), Some(alpha)) = (a.log_trans.get(..n * n), alpha.get_mut(..open)) else {
         return;
     };
+    let table = softplus_table();
     // Old values of states j - 1 and j - 2.
     let (mut prev1, mut prev2) = (DEAD, DEAD);
     // The first `B` states have fewer inputs.
@@ -137,7 +138,7 @@ fn frame<const B: usize, const ZEROS: bool>(
         let cur = *s;
         let mut sum = term::<ZEROS>(cur, lt[j * (n + 1)]);
         if j >= 1 {
-            sum = log_add(sum, term::<ZEROS>(prev1, lt[j * (n + 1) - n]));
+            sum = log_add_in(table, sum, term::<ZEROS>(prev1, lt[j * (n + 1) - n]));
         }
         *s = sum + dens.next().unwrap_or(DEAD);
         (prev2, prev1) = (prev1, cur);
@@ -152,7 +153,7 @@ fn frame<const B: usize, const ZEROS: bool>(
         for ((s, b), chunk) in tail.iter_mut().zip(dens).zip(chunks) {
             let cur = *s;
             if let [l1, .., l0] = chunk {
-                *s = log_add(term::<ZEROS>(cur, *l0), term::<ZEROS>(prev1, *l1)) + b;
+                *s = log_add_in(table, term::<ZEROS>(cur, *l0), term::<ZEROS>(prev1, *l1)) + b;
             }
             prev1 = cur;
         }
@@ -162,8 +163,8 @@ fn frame<const B: usize, const ZEROS: bool>(
     for ((s, b), (chunk, &l0)) in tail.iter_mut().zip(dens).zip(chunks.zip(own)) {
         let cur = *s;
         if let [l2, .., l1] = chunk {
-            let sum = log_add(term::<ZEROS>(cur, l0), term::<ZEROS>(prev1, *l1));
-            *s = log_add(sum, term::<ZEROS>(prev2, *l2)) + b;
+            let sum = log_add_in(table, term::<ZEROS>(cur, l0), term::<ZEROS>(prev1, *l1));
+            *s = log_add_in(table, sum, term::<ZEROS>(prev2, *l2)) + b;
         }
         (prev2, prev1) = (prev1, cur);
     }

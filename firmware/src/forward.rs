@@ -24,7 +24,7 @@ use marionette_protocol::table::MAX_STATES;
 
 use crate::arrays::{Arrays, Scratch};
 use crate::kernels::{log_densities, log_sum_exp, predict, MAX_QUADRATIC};
-use crate::log_add::NO_PATH;
+use crate::log_add::{log_add, DEAD, NO_PATH};
 use crate::math::{exp, exp_normal, ln, EXP_NORMAL_FROM};
 
 /// Below this the scale `c_t` is too small to trust in f32: the frame is redone in the log domain.
@@ -86,7 +86,11 @@ impl Forward {
         if open == 0 {
             return self.log_likelihood;
         }
-        match log_sum_exp(&self.alpha[..open]) {
+        // By the chain step's own log_add (a few ulp, no exp or ln per state).
+        let sum = self.alpha[..open]
+            .iter()
+            .fold(DEAD, |acc, &v| log_add(acc, v));
+        match sum {
             // No path left (a validated table cannot make one): a finite, very poor score.
             rest if rest.is_nan() || rest < NO_PATH => self.log_likelihood - MAX_QUADRATIC,
             rest => self.log_likelihood + rest,

@@ -26,12 +26,28 @@ const OFFSET: f32 = 64.0;
 /// two `-inf` would make a NaN).
 #[inline(always)]
 pub fn log_add(a: f32, b: f32) -> f32 {
+    log_add_in(&SOFTPLUS, a, b)
+}
+
+/// The table, for [`log_add_in`].
+pub(crate) type Softplus = [[f32; 4]; 128];
+
+/// The table as an opaque pointer, for a loop of [`log_add_in`]: the compiler then keeps it in a
+/// register instead of building its address again for every call (two instructions each).
+#[inline(always)]
+pub(crate) fn softplus_table() -> &'static Softplus {
+    core::hint::black_box(&SOFTPLUS)
+}
+
+/// [`log_add`] with the table given.
+#[inline(always)]
+pub(crate) fn log_add_in(table: &Softplus, a: f32, b: f32) -> f32 {
     let d = (b - a) * PER_UNIT;
     let t = d + OFFSET;
     // Saturating (vcvt): `d` below -16.25 gives a negative index, above 16 one past the table. Between
     // -16.25 and -16 (`t` in (-1, 0), truncated to 0) the first cubic extrapolates a term below 1.2e-7.
     let i = t as i32;
-    match SOFTPLUS.get(i as usize) {
+    match table.get(i as usize) {
         Some(c) => {
             // Not `t - i`: `t` has lost the low bits of `d` (an ulp of 64 is 7.6e-6); `d - (i - 64)` is exact.
             let u = d - (i as f32 - OFFSET);

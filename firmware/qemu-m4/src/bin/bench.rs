@@ -13,13 +13,15 @@ use marionette_protocol::table::ModelTable;
 use marionette_qemu_m4::{bench_demos, fail, frames, pass, InstructionCounter, MODELS, MODELS_LR};
 
 /// Streams every benchmark demo through the scorer; returns instructions per frame (mean and worst),
-/// frames and the sum of the best log-likelihoods (a checksum of the run).
+/// frames, the sum of the best log-likelihoods (a checksum of the run) and the instructions of one
+/// `best` at a demo's end (mean: what an early guess or the ranking's decision adds).
 fn measure(
     counter: &InstructionCounter,
     scorer: &mut Scorer,
     table: &ModelTable<'_>,
-) -> (u64, u64, u64, f32) {
+) -> (u64, u64, u64, f32, u64) {
     let (mut ticks, mut worst, mut n_frames, mut best_sum) = (0u64, 0u32, 0u64, 0.0f32);
+    let (mut best_ticks, mut demos) = (0u64, 0u64);
     for demo in bench_demos() {
         scorer.begin(table);
         for f in frames(demo) {
@@ -30,13 +32,18 @@ fn measure(
             worst = worst.max(t);
             n_frames += 1;
         }
-        best_sum += scorer.best(table).map_or(0.0, |(s, _, _)| s.log_likelihood);
+        let start = counter.ticks();
+        let best = scorer.best(table);
+        best_ticks += counter.since(start) as u64;
+        demos += 1;
+        best_sum += best.map_or(0.0, |(s, _, _)| s.log_likelihood);
     }
     (
         counter.instructions(ticks) / n_frames.max(1),
         counter.instructions(worst as u64),
         n_frames,
         best_sum,
+        counter.instructions(best_ticks) / demos.max(1),
     )
 }
 
@@ -58,8 +65,8 @@ fn main() -> ! {
     let counter = InstructionCounter::new(p.SYST);
     let (ergodic, lr) = (parse(MODELS, "ergodic"), parse(MODELS_LR, "left-to-right"));
     let mut scorer = Scorer::new();
-    let (per_frame, worst, n_frames, checksum) = measure(&counter, &mut scorer, &ergodic);
-    let (lr_per_frame, lr_worst, _, lr_checksum) = measure(&counter, &mut scorer, &lr);
+    let (per_frame, worst, n_frames, checksum, best) = measure(&counter, &mut scorer, &ergodic);
+    let (lr_per_frame, lr_worst, _, lr_checksum, lr_best) = measure(&counter, &mut scorer, &lr);
     hprintln!(
         "models: {} + {} states: 10 dim: 2 frames: {}",
         ergodic.len(),
@@ -75,6 +82,11 @@ fn main() -> ! {
         "left-to-right: worst frame {}, checksum {}",
         lr_worst,
         lr_checksum
+    );
+    hprintln!(
+        "best (the decision of an early guess or a ranking): {} instructions ergodic, {} left-to-right (a chain's log-likelihood is summed there)",
+        best,
+        lr_best
     );
     hprintln!("instructions_per_frame: {}", per_frame);
     hprintln!("instructions_per_frame_left_to_right: {}", lr_per_frame);
