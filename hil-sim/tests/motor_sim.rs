@@ -270,10 +270,10 @@ fn run_mode(learner: &Learner, mode: BodyMode, seed: u64) -> ModeFigures {
             .map(|c| c.name.clone())
             .unwrap_or_default()
     };
-    let cfg = PlanConfig {
+    let cfg = with_overrides(PlanConfig {
         body: mode,
         ..PlanConfig::default()
-    };
+    });
     let mut body = SimBody::new(seed);
     let rest = [1500; CHANNELS];
     let mut known = BodyModel::default();
@@ -313,7 +313,7 @@ fn run_mode(learner: &Learner, mode: BodyMode, seed: u64) -> ModeFigures {
         }
         figures.worst_rms = figures.worst_rms.max(worst);
         println!(
-            "{mode:?} {:>16}: {:.0} s robot time (babbling {:.0} s: {} goals known, {} probes, {} steps in {} batches, {}/{} goals; practice {:.0} s, {} rounds); program {} keyframes in {:.1} s; rms_error_fraction max {:.3}; recognised as {:?}; body model {} pairs",
+            "{mode:?} {:>16}: {:.0} s robot time (babbling {:.0} s: {} goals known, {} probes, {} steps in {} batches, {}/{} goals; practice {:.0} s, {} rounds {:?}); program {} keyframes in {:.1} s; rms_error_fraction max {:.3}; recognised as {:?}; body model {} pairs",
             concept.name,
             robot,
             report.body_seconds,
@@ -325,6 +325,11 @@ fn run_mode(learner: &Learner, mode: BodyMode, seed: u64) -> ModeFigures {
             report.goal_errors.len(),
             report.rehearsal_seconds,
             report.practice_rounds,
+            report
+                .practice
+                .iter()
+                .map(|(r, e)| format!("{}{:.3}", if *r { "+" } else { "-" }, e))
+                .collect::<Vec<_>>(),
             program.keyframes.len(),
             program.duration().as_secs_f64(),
             worst,
@@ -333,6 +338,37 @@ fn run_mode(learner: &Learner, mode: BodyMode, seed: u64) -> ModeFigures {
         );
     }
     figures
+}
+
+/// `cfg` with the settings named in MOTOR_PLAN (`name=value,...`) changed: alternatives measured without
+/// a rebuild.
+fn with_overrides(mut cfg: PlanConfig) -> PlanConfig {
+    let Ok(spec) = std::env::var("MOTOR_PLAN") else {
+        return cfg;
+    };
+    for item in spec.split(',').filter(|s| !s.trim().is_empty()) {
+        let (k, v) = item.split_once('=').expect("MOTOR_PLAN: name=value");
+        let f: f64 = v.trim().parse().expect("MOTOR_PLAN: a number");
+        match k.trim() {
+            "max_rate_us_per_s" => cfg.max_rate_us_per_s = f,
+            "min_seconds" => cfg.min_seconds = f,
+            "lead_in_seconds" => cfg.lead_in_seconds = f,
+            "rehearsals" => cfg.rehearsals = f as usize,
+            "practised_rms" => cfg.practised_rms = f,
+            "goals" => cfg.goals = f as usize,
+            "known_radius_px" => cfg.known_radius_px = f,
+            "candidates" => cfg.babble.candidates = f as usize,
+            "keyframes_per_pose" => cfg.babble.keyframes_per_pose = f as usize,
+            "max_batches_per_goal" => cfg.babble.max_batches_per_goal = f as usize,
+            "tolerance_px" => cfg.babble.tolerance_px = f,
+            "confident_candidates" => cfg.babble.confident_candidates = f as usize,
+            "lookahead" => cfg.babble.lookahead = f as usize,
+            "probe_rounds" => cfg.probe_rounds = f as usize,
+            other => panic!("MOTOR_PLAN: no setting {other}"),
+        }
+    }
+    println!("plan: {cfg:?}");
+    cfg
 }
 
 fn median(v: &[f64]) -> f64 {
@@ -371,10 +407,26 @@ fn figures_of_the_growing_body_model_and_the_per_concept_mode() {
             *n <= 20
         })
         .collect();
+    // MOTOR_FIGURES_SETS=relational|classes, MOTOR_FIGURES_MODES=growing|per-concept pick one of each
+    // (each run of the four takes minutes); both by default.
+    let picked = |var: &str, name: &str| {
+        std::env::var(var).map_or(true, |v| v.split(',').any(|w| w.trim() == name))
+    };
     let mut failures = Vec::new();
     for (set, demos) in [("relational", &relational), ("classes", &classes)] {
+        if !picked("MOTOR_FIGURES_SETS", set) {
+            continue;
+        }
         let learner = learned(demos);
         for mode in [BodyMode::Growing, BodyMode::PerConcept] {
+            let label = if mode == BodyMode::Growing {
+                "growing"
+            } else {
+                "per-concept"
+            };
+            if !picked("MOTOR_FIGURES_MODES", label) {
+                continue;
+            }
             let f = run_mode(&learner, mode, 5);
             let after = &f.robot_seconds[1..];
             let (med, most) = (median(after), after.iter().copied().fold(0.0, f64::max));

@@ -40,6 +40,23 @@ pub struct BabbleConfig {
     pub max_us: u16,
     /// Seed of the perturbations.
     pub seed: u64,
+    /// Random perturbations per batch while the local linear estimate's last step reached its goal (it
+    /// stays fitted with fewer).
+    #[serde(default = "default_confident_candidates")]
+    pub confident_candidates: usize,
+    /// Goals past the current one a batch also aims at along the local linear estimate while its last
+    /// step reached its goal: babbling for each of them starts from the pose found for it, so a smooth
+    /// stretch of the path costs one batch for several goals.
+    #[serde(default = "default_lookahead")]
+    pub lookahead: usize,
+}
+
+fn default_confident_candidates() -> usize {
+    BabbleConfig::default().confident_candidates
+}
+
+fn default_lookahead() -> usize {
+    BabbleConfig::default().lookahead
 }
 
 impl Default for BabbleConfig {
@@ -54,6 +71,8 @@ impl Default for BabbleConfig {
             min_us: 1000,
             max_us: 2000,
             seed: 11,
+            confident_candidates: 2,
+            lookahead: 4,
         }
     }
 }
@@ -88,6 +107,8 @@ pub struct BabbleReport {
     pub rehearsal_seconds: f64,
     /// Practice rounds (re-aims) it took.
     pub practice_rounds: usize,
+    /// Each practice play: whether the learner recognised it as the concept, and its rms_error_fraction.
+    pub practice: Vec<(bool, f64)>,
     /// Goals a known pose reached before any babbling for them (see `body_model`).
     pub known_goals: usize,
     /// Poses of the inverse model of what was known, tried before babbling (in `pairs` and
@@ -220,8 +241,9 @@ fn offset(pose: &Pose, delta: &[f64; CHANNELS], cfg: &BabbleConfig) -> Pose {
 }
 
 /// Babbles from `start` through `goals` (camera pixels, in order). `seeds[i]`, when given, is a known pose
-/// and where it put the hand: babbling for goal `i` starts from it when it is nearer the goal than where
-/// the hand is (so a goal it already reaches costs nothing).
+/// and where it put the hand: babbling for goal `i` starts from it, or from a pose tried for an earlier
+/// goal, whichever put the hand nearest, when that is nearer the goal than where the hand is (so a goal
+/// already reached costs nothing).
 pub fn babble(
     body: &mut impl Body,
     start: Pose,
@@ -243,39 +265,61 @@ pub fn babble(
         body_seconds: 1.0,
         rehearsal_seconds: 0.0,
         practice_rounds: 0,
+        practice: Vec::new(),
         known_goals: 0,
         probes: 0,
     };
     let mut jac: Option<DMatrix<f64>> = None;
+    // Whether the linear estimate's last step reached its goal.
+    let mut confident = false;
     // The pose the body holds (babbling moves only to poses it keeps or tries).
     let mut held = pose;
     for (i, &goal) in goals.iter().enumerate() {
-        if let Some(seed) = seeds.get(i).copied().flatten() {
-            if dist(seed.xy, goal) < dist(here, goal) {
-                pose = seed.pose;
-                here = seed.xy;
+        let seed = seeds.get(i).copied().flatten();
+        report.known_goals +=
+            usize::from(seed.is_some_and(|s| dist(s.xy, goal) <= cfg.tolerance_px));
+        if let Some(near) = seed
+            .into_iter()
+            .chain(report.pairs.iter().copied())
+            .min_by(|a, b| dist(a.xy, goal).total_cmp(&dist(b.xy, goal)))
+        {
+            if dist(near.xy, goal) < dist(here, goal) {
+                pose = near.pose;
+                here = near.xy;
             }
-        }
-        if dist(here, goal) <= cfg.tolerance_px {
-            report.known_goals += 1;
         }
         for _ in 0..cfg.max_batches_per_goal {
             let error = dist(here, goal);
             if error <= cfg.tolerance_px {
                 break;
             }
-            let mut deltas: Vec<[f64; CHANNELS]> = (0..cfg.candidates)
+            let random = if confident && jac.is_some() {
+                cfg.confident_candidates
+            } else {
+                cfg.candidates
+            };
+            let mut deltas: Vec<[f64; CHANNELS]> = (0..random)
                 .map(|_| std::array::from_fn(|_| normal.sample(&mut rng)))
                 .collect();
             if let Some(j) = &jac {
                 // The linear estimate's step, and half of it in case the map bends.
-                let step = jacobian_step(
-                    j,
-                    [goal[0] - here[0], goal[1] - here[1]],
-                    6.0 * cfg.sigma_us,
-                );
+                let limit = 6.0 * cfg.sigma_us;
+                let step = jacobian_step(j, [goal[0] - here[0], goal[1] - here[1]], limit);
                 deltas.push(step);
                 deltas.push(step.map(|v| v / 2.0));
+                if confident {
+                    // On along the estimate through the next goals, as if each were reached.
+                    let (mut sum, mut from) = (step, goal);
+                    for next in goals[i + 1..].iter().take(cfg.lookahead) {
+                        let s = jacobian_step(j, [next[0] - from[0], next[1] - from[1]], limit);
+                        sum = std::array::from_fn(|c| sum[c] + s[c]);
+                        deltas.push(sum);
+                        from = *next;
+                    }
+                }
+            }
+            if deltas.is_empty() {
+                deltas.push([0.0; CHANNELS]);
             }
             let poses: Vec<Pose> = deltas.iter().map(|d| offset(&pose, d, cfg)).collect();
             let (seen, seconds) =
@@ -305,6 +349,10 @@ pub fn babble(
                 .map(|(k, s)| (k, dist(*s, goal)))
                 .min_by(|a, b| a.1.total_cmp(&b.1))
                 .expect("at least one candidate");
+            // The estimate's own step (right after the random ones) reached the goal.
+            confident = seen
+                .get(random)
+                .is_some_and(|s| dist(*s, goal) <= cfg.tolerance_px);
             if d < error {
                 pose = poses[best];
                 here = seen[best];

@@ -41,7 +41,8 @@ pub struct PlanConfig {
     pub rehearsals: usize,
     /// See `rehearsals`: an rms_error_fraction this small, recognised, needs no more practice.
     pub practised_rms: f64,
-    /// How much of the miss a practice round re-aims by.
+    /// How much of the miss a practice round re-aims by (halved after each round that played worse than
+    /// the best, which is re-aimed from again).
     pub rehearsal_gain: f64,
     /// Whether a concept's babbling starts from what the robot knows of its body.
     pub body: BodyMode,
@@ -53,6 +54,13 @@ pub struct PlanConfig {
     /// The body model is forgotten when the camera sees the rest pose farther than this from where it
     /// saw it when the model was learned (pixels).
     pub rest_moved_px: f64,
+    /// Rounds of probing the goals the known poses miss, at most (see `seeds_from`).
+    #[serde(default = "default_probe_rounds")]
+    pub probe_rounds: usize,
+}
+
+fn default_probe_rounds() -> usize {
+    PlanConfig::default().probe_rounds
 }
 
 /// How a concept's babbling uses what babbling for other concepts found.
@@ -71,19 +79,20 @@ impl Default for PlanConfig {
         PlanConfig {
             size_px: 90.0,
             goals: 40,
-            max_rate_us_per_s: 250.0,
+            max_rate_us_per_s: 500.0,
             min_seconds: 6.0,
             lead_in_seconds: 1.0,
             train: TrainConfig::default(),
             babble: BabbleConfig::default(),
             beyond_ends_px: 6.0,
             rehearsals: 5,
-            practised_rms: 0.012,
+            practised_rms: 0.03,
             rehearsal_gain: 0.8,
             body: BodyMode::Growing,
             known_radius_px: 10.0,
             min_known_pairs: 30,
             rest_moved_px: 3.0,
+            probe_rounds: 3,
         }
     }
 }
@@ -168,7 +177,9 @@ struct Known {
 }
 
 /// What is known for each goal before babbling: the nearest known pose, or where the inverse model of
-/// the known poses near the path puts the hand when it misses (probed on the body).
+/// the known poses near the path puts the hand when it misses (probed on the body). Up to
+/// `probe_rounds` times: the probes join the inverse model's data and the goals still missed are probed
+/// again, while a round brings some goal nearer.
 fn seeds_from(
     body: &mut impl Body,
     model: &BodyModel,
@@ -177,48 +188,57 @@ fn seeds_from(
     goals: &[[f64; 2]],
     cfg: &PlanConfig,
 ) -> Result<Known, MotorError> {
-    let mut seeds: Vec<Option<Pair>> = goals.iter().map(|g| model.nearest(*g)).collect();
-    let nothing = |seeds| Known {
-        seeds,
+    let mut known = Known {
+        seeds: goals.iter().map(|g| model.nearest(*g)).collect(),
         probes: Vec::new(),
         seconds: 0.0,
     };
     if near.len() < cfg.min_known_pairs {
-        return Ok(nothing(seeds));
+        return Ok(known);
     }
-    let misses: Vec<usize> = (0..goals.len())
-        .filter(|&i| seeds[i].is_none_or(|s| super::dist(s.xy, goals[i]) > cfg.babble.tolerance_px))
-        .collect();
-    if misses.is_empty() {
-        return Ok(nothing(seeds));
-    }
-    let inverse = train_inverse(near, &cfg.train);
-    let poses: Vec<Pose> = misses
-        .iter()
-        .map(|&i| pose_of(&inverse, &goals[i], &cfg.babble))
-        .collect();
-    let (seen, seconds) = play_poses(
-        body,
-        start,
-        &poses,
-        cfg.babble.rate_hz,
-        cfg.babble.keyframes_per_pose,
-    )?;
-    let probes: Vec<Pair> = poses
-        .iter()
-        .zip(&seen)
-        .map(|(p, s)| Pair { xy: *s, pose: *p })
-        .collect();
-    for (&i, probe) in misses.iter().zip(&probes) {
-        if seeds[i].is_none_or(|s| super::dist(probe.xy, goals[i]) < super::dist(s.xy, goals[i])) {
-            seeds[i] = Some(*probe);
+    let tolerance = cfg.babble.tolerance_px;
+    let mut data = near.to_vec();
+    let mut held = start;
+    for _ in 0..cfg.probe_rounds {
+        let misses: Vec<usize> = (0..goals.len())
+            .filter(|&i| known.seeds[i].is_none_or(|s| super::dist(s.xy, goals[i]) > tolerance))
+            .collect();
+        if misses.is_empty() {
+            break;
+        }
+        let inverse = train_inverse(&data, &cfg.train);
+        let poses: Vec<Pose> = misses
+            .iter()
+            .map(|&i| pose_of(&inverse, &goals[i], &cfg.babble))
+            .collect();
+        let (seen, seconds) = play_poses(
+            body,
+            held,
+            &poses,
+            cfg.babble.rate_hz,
+            cfg.babble.keyframes_per_pose,
+        )?;
+        held = *poses.last().expect("a miss");
+        known.seconds += seconds;
+        let mut nearer = false;
+        for ((&i, pose), xy) in misses.iter().zip(&poses).zip(&seen) {
+            let probe = Pair {
+                xy: *xy,
+                pose: *pose,
+            };
+            known.probes.push(probe);
+            data.push(probe);
+            let d = super::dist(probe.xy, goals[i]);
+            if known.seeds[i].is_none_or(|s| d < super::dist(s.xy, goals[i])) {
+                known.seeds[i] = Some(probe);
+                nearer = true;
+            }
+        }
+        if !nearer {
+            break;
         }
     }
-    Ok(Known {
-        seeds,
-        probes,
-        seconds,
-    })
+    Ok(known)
 }
 
 /// The shortest segment of a program of `keyframes` poses: the gesture lasts at least `min_seconds`
@@ -342,9 +362,11 @@ pub fn learn_program(
         return Ok((program, report));
     }
     let mut aims = px.clone();
-    // The best so far: recognised as the concept before not, then the smaller error.
-    let mut best: Option<((bool, f64), MotorProgram)> = None;
+    // The best so far: recognised as the concept before not, then the smaller error; with the aims it
+    // was made from and what the camera saw of it.
+    let mut best: Option<((bool, f64), MotorProgram, Vec<[f64; 2]>, Vec<[f64; 2]>)> = None;
     let better = |a: (bool, f64), b: (bool, f64)| (a.0 && !b.0) || (a.0 == b.0 && a.1 < b.1);
+    let mut gain = cfg.rehearsal_gain;
     for round in 0..=cfg.rehearsals {
         let p = perform_path(body, &program, &path)?;
         report.rehearsal_seconds += program.duration().as_secs_f64() + 0.4;
@@ -354,18 +376,25 @@ pub fn learn_program(
         });
         let score = (recognised(&p.performed), p.rms_error_fraction);
         report.practice_rounds = round;
+        report.practice.push(score);
         if best.as_ref().is_none_or(|b| better(score, b.0)) {
-            best = Some((score, program.clone()));
+            best = Some((score, program.clone(), aims.clone(), p.performed));
+        } else {
+            // Re-aiming made it worse (the inverse model bends there, or the hand's lag moved): back
+            // to the best play's aims, re-aimed by half as much.
+            gain /= 2.0;
         }
         // Practised enough: the learner sees the concept in it, and it is close enough that the
         // camera's noise on another play does not change that.
         if round == cfg.rehearsals || (score.0 && score.1 <= cfg.practised_rms) {
             break;
         }
-        for ((aim, want), seen) in aims.iter_mut().zip(&px).zip(&p.performed) {
+        let (_, _, best_aims, seen) = best.as_ref().expect("a play");
+        aims = best_aims.clone();
+        for ((aim, want), seen) in aims.iter_mut().zip(&px).zip(seen) {
             let seen = [offset[0] + scale * seen[0], offset[1] + scale * seen[1]];
-            aim[0] += cfg.rehearsal_gain * (want[0] - seen[0]);
-            aim[1] += cfg.rehearsal_gain * (want[1] - seen[1]);
+            aim[0] += gain * (want[0] - seen[0]);
+            aim[1] += gain * (want[1] - seen[1]);
         }
         program = program_for(&aims.iter().map(pose_of).collect::<Vec<_>>());
     }
