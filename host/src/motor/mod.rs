@@ -9,7 +9,9 @@ pub mod babble;
 pub mod body_model;
 pub mod camera;
 pub mod device_body;
+pub mod figure;
 pub mod mlp;
+pub mod perceive;
 pub mod perform;
 #[cfg(test)]
 mod tests;

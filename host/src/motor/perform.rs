@@ -9,9 +9,12 @@ use super::babble::{babble, play_poses, BabbleConfig, BabbleReport, Pair};
 use super::body_model::BodyModel;
 use super::mlp::{Mlp, TrainConfig};
 use super::{Body, Frame, MotorError, MotorProgram, Pose, CHANNELS};
-use crate::data::features::{bounds, displacements};
-use crate::hmm::{GaussianHmm, Sequence};
+use crate::data::features::bounds;
+use crate::hmm::GaussianHmm;
 use crate::learner::{ConceptId, Learner, Memory, ModelKind};
+
+pub use super::figure::paths_svg;
+pub use super::perceive::{perceive, smooth, PERCEIVE_SIGMA};
 
 /// Planning settings.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -364,7 +367,7 @@ pub fn learn_program(
     let mut aims = px.clone();
     // The best so far: recognised as the concept before not, then the smaller error; with the aims it
     // was made from and what the camera saw of it.
-    let mut best: Option<((bool, f64), MotorProgram, Vec<[f64; 2]>, Vec<[f64; 2]>)> = None;
+    let mut best: Option<Played> = None;
     let better = |a: (bool, f64), b: (bool, f64)| (a.0 && !b.0) || (a.0 == b.0 && a.1 < b.1);
     let mut gain = cfg.rehearsal_gain;
     for round in 0..=cfg.rehearsals {
@@ -377,8 +380,13 @@ pub fn learn_program(
         let score = (recognised(&p.performed), p.rms_error_fraction);
         report.practice_rounds = round;
         report.practice.push(score);
-        if best.as_ref().is_none_or(|b| better(score, b.0)) {
-            best = Some((score, program.clone(), aims.clone(), p.performed));
+        if best.as_ref().is_none_or(|b| better(score, b.score)) {
+            best = Some(Played {
+                score,
+                program: program.clone(),
+                aims: aims.clone(),
+                seen: p.performed,
+            });
         } else {
             // Re-aiming made it worse (the inverse model bends there, or the hand's lag moved): back
             // to the best play's aims, re-aimed by half as much.
@@ -389,17 +397,26 @@ pub fn learn_program(
         if round == cfg.rehearsals || (score.0 && score.1 <= cfg.practised_rms) {
             break;
         }
-        let (_, _, best_aims, seen) = best.as_ref().expect("a play");
-        aims = best_aims.clone();
-        for ((aim, want), seen) in aims.iter_mut().zip(&px).zip(seen) {
+        let from = best.as_ref().expect("a play");
+        aims = from.aims.clone();
+        for ((aim, want), seen) in aims.iter_mut().zip(&px).zip(&from.seen) {
             let seen = [offset[0] + scale * seen[0], offset[1] + scale * seen[1]];
             aim[0] += gain * (want[0] - seen[0]);
             aim[1] += gain * (want[1] - seen[1]);
         }
         program = program_for(&aims.iter().map(pose_of).collect::<Vec<_>>());
     }
-    let program = best.expect("at least one performance").1;
+    let program = best.expect("at least one performance").program;
     Ok((program, report))
+}
+
+/// A practice play: whether it was recognised and its error, the program, the aims it was made from and
+/// what the camera saw of it (the demonstrations' frame).
+struct Played {
+    score: (bool, f64),
+    program: MotorProgram,
+    aims: Vec<[f64; 2]>,
+    seen: Vec<[f64; 2]>,
 }
 
 /// Whether `learner` recognises a performed path (the demonstrations' frame) as `concept`, seeing it as it
@@ -510,34 +527,6 @@ pub fn rms_error_fraction(target: &[[f64; 2]], performed: &[[f64; 2]]) -> f64 {
     ms.sqrt() / diagonal(target).max(1e-9)
 }
 
-/// Gaussian smoothing of a path (`sigma` in frames, the ends renormalised): the camera's track jitters
-/// from frame to frame (noise, string vibration) where a drawn stroke does not, and displacement features
-/// amplify jitter. (Perception's Kalman smoother in `vision` does the same job for video input.)
-pub fn smooth(path: &[[f64; 2]], sigma: f64) -> Vec<[f64; 2]> {
-    let reach = (3.0 * sigma).ceil() as isize;
-    (0..path.len() as isize)
-        .map(|i| {
-            let (mut acc, mut wsum) = ([0.0; 2], 0.0);
-            for j in (i - reach).max(0)..=(i + reach).min(path.len() as isize - 1) {
-                let w = (-((j - i) as f64).powi(2) / (2.0 * sigma * sigma)).exp();
-                acc[0] += w * path[j as usize][0];
-                acc[1] += w * path[j as usize][1];
-                wsum += w;
-            }
-            [acc[0] / wsum, acc[1] / wsum]
-        })
-        .collect()
-}
-
-/// How much [`perceive`] smooths, in frames.
-pub const PERCEIVE_SIGMA: f64 = 1.5;
-
-/// What the learner perceives of a performance: displacements per frame of the smoothed path, as for a
-/// demonstration.
-pub fn perceive(performed: &[[f64; 2]]) -> Sequence {
-    displacements(&smooth(performed, PERCEIVE_SIGMA))
-}
-
 /// Plays a program open loop and measures it against the concept's target.
 pub fn perform(
     body: &mut impl Body,
@@ -588,38 +577,4 @@ pub fn perform_path(
         }
     }
     Ok(best.expect("at least one lag"))
-}
-
-/// The target and performed paths as an SVG (the paper's Figure 8).
-pub fn paths_svg(title: &str, target: &[[f64; 2]], performed: &[[f64; 2]]) -> String {
-    let all: Vec<[f64; 2]> = target.iter().chain(performed).copied().collect();
-    let (lo, hi) = bounds(&all);
-    let (w, m) = (400.0, 30.0);
-    let s = (w - 2.0 * m) / (hi[0] - lo[0]).max(hi[1] - lo[1]).max(1e-9);
-    let poly = |p: &[[f64; 2]], colour: &str| {
-        let pts: Vec<String> = p
-            .iter()
-            .map(|q| {
-                format!(
-                    "{:.1},{:.1}",
-                    m + (q[0] - lo[0]) * s,
-                    m + (q[1] - lo[1]) * s
-                )
-            })
-            .collect();
-        format!(
-            r#"<polyline points="{}" fill="none" stroke="{colour}" stroke-width="2"/>"#,
-            pts.join(" ")
-        )
-    };
-    // The title is text in XML: a concept named `a<b&c` must not break the picture.
-    let title = title
-        .replace('&', "&amp;")
-        .replace('<', "&lt;")
-        .replace('>', "&gt;");
-    format!(
-        "<svg xmlns=\"http://www.w3.org/2000/svg\" width=\"{w}\" height=\"{w}\">\n<rect width=\"100%\" height=\"100%\" fill=\"white\"/>\n{}\n{}\n<text x=\"8\" y=\"18\" font-size=\"13\">{title}: target (blue), performed (red)</text>\n</svg>\n",
-        poly(target, "#2b6cb0"),
-        poly(performed, "#c53030")
-    )
 }
