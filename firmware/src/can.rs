@@ -9,6 +9,7 @@ use marionette_protocol::MAX_PACKET;
 
 use crate::device::Device;
 use crate::hal::{Clock, Flash, Pwm};
+use crate::scratch::ScratchSpace;
 
 /// ISO-TP reassembly of requests and segmentation of replies.
 pub struct CanPort {
@@ -51,9 +52,9 @@ impl CanPort {
     }
 
     /// Handles a frame from the bus (frames on other identifiers, and remote frames, are ignored).
-    pub fn on_frame<F: Flash, P: Pwm, C: Clock>(
+    pub fn on_frame<F: Flash, P: Pwm, C: Clock, S: ScratchSpace>(
         &mut self,
-        device: &mut Device<F, P, C>,
+        device: &mut Device<F, P, C, S>,
         frame: &CanFrame,
         send: &mut impl FnMut(CanFrame),
     ) {

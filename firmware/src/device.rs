@@ -15,9 +15,12 @@ use crate::gate::{Check, Gate, Sender};
 use crate::hal::{Clock, Flash, Pwm};
 use crate::keystore::{KeyState, COUNTER_LEASE};
 use crate::player::{InvalidPlayerConfig, Player, PlayerConfig};
+use crate::reply_cache::ReplyCache;
 use crate::scorer::Scorer;
+use crate::scratch::{Scratch, ScratchSpace, ONCE_CONCEPT};
 use crate::storage::{Admission, LayoutError, Storage, StorageLayout};
 use crate::{BestGuess, CHANNELS, FIRMWARE_VERSION, MAX_DIM, MAX_MODELS, MAX_PROGRAMS, MAX_STATES};
+use marionette_protocol::once::ProgramError;
 
 #[derive(Debug, Clone, Copy)]
 struct Demo {
@@ -47,7 +50,7 @@ impl core::fmt::Display for BootError {
 }
 
 /// The controller: storage, scorer and player over the board's peripherals.
-pub struct Device<F: Flash, P: Pwm, C: Clock> {
+pub struct Device<F: Flash, P: Pwm, C: Clock, S: ScratchSpace = Scratch> {
     storage: Storage<F>,
     scorer: Scorer,
     player: Player,
@@ -61,44 +64,9 @@ pub struct Device<F: Flash, P: Pwm, C: Clock> {
     /// the signed host's reply out before its retry comes.
     open_replies: ReplyCache,
     signed_replies: ReplyCache,
-}
-
-/// The last request's identity (tag and CRC) and its reply, so that a host's retry of a request whose
-/// reply was lost gets the same reply again instead of running the command twice.
-struct ReplyCache {
-    key: Option<(u8, u32)>,
-    /// `None`: the request had no reply (a streamed frame).
-    len: Option<usize>,
-    buf: [u8; MAX_PACKET],
-}
-
-impl ReplyCache {
-    const fn new() -> Self {
-        Self {
-            key: None,
-            len: None,
-            buf: [0; MAX_PACKET],
-        }
-    }
-
-    /// On a retry of the cached request, copies its reply into `out`: `Some(reply length, if any)`.
-    fn hit(&self, key: (u8, u32), out: &mut [u8]) -> Option<Option<usize>> {
-        if self.key != Some(key) {
-            return None;
-        }
-        Some(self.len.and_then(|len| {
-            out.get_mut(..len)?.copy_from_slice(&self.buf[..len]);
-            Some(len)
-        }))
-    }
-
-    fn store(&mut self, key: (u8, u32), len: Option<usize>, out: &[u8]) {
-        self.key = Some(key);
-        self.len = len.filter(|&l| l <= MAX_PACKET && l <= out.len());
-        if let Some(l) = self.len {
-            self.buf[..l].copy_from_slice(&out[..l]);
-        }
-    }
+    /// The program played once from RAM, and whether the player plays it (rather than the motor table's).
+    scratch: S,
+    playing_once: bool,
 }
 
 fn plain(tag: u8, reply: &Response, out: &mut [u8]) -> Option<usize> {
@@ -106,13 +74,28 @@ fn plain(tag: u8, reply: &Response, out: &mut [u8]) -> Option<usize> {
 }
 
 impl<F: Flash, P: Pwm, C: Clock> Device<F, P, C> {
-    /// Boots: mounts the table slots (newest valid wins) and puts the servos at rest.
+    /// Boots: mounts the table slots (newest valid wins) and puts the servos at rest. The program played
+    /// once lives in the device itself.
     pub fn new(
         flash: F,
         pwm: P,
         clock: C,
         layout: StorageLayout,
         player: PlayerConfig,
+    ) -> Result<Self, BootError> {
+        Self::with_scratch(flash, pwm, clock, layout, player, Scratch::new())
+    }
+}
+
+impl<F: Flash, P: Pwm, C: Clock, S: ScratchSpace> Device<F, P, C, S> {
+    /// As [`Device::new`], with the program played once kept in `scratch` (a board's own memory).
+    pub fn with_scratch(
+        flash: F,
+        pwm: P,
+        clock: C,
+        layout: StorageLayout,
+        player: PlayerConfig,
+        scratch: S,
     ) -> Result<Self, BootError> {
         let player = Player::new(player).map_err(BootError::Player)?;
         let storage = Storage::mount(flash, layout).map_err(BootError::Layout)?;
@@ -137,6 +120,8 @@ impl<F: Flash, P: Pwm, C: Clock> Device<F, P, C> {
             gate,
             open_replies: ReplyCache::new(),
             signed_replies: ReplyCache::new(),
+            scratch,
+            playing_once: false,
         };
         device.last_rx_us = device.clock.now_us();
         device.tick();
@@ -252,6 +237,9 @@ impl<F: Flash, P: Pwm, C: Clock> Device<F, P, C> {
     pub fn tick(&mut self) {
         let now = self.clock.now_us();
         let program = match self.player.state() {
+            crate::PlayerState::Playing { .. } if self.playing_once => {
+                self.scratch.space().and_then(Scratch::program)
+            }
             crate::PlayerState::Playing { concept_id, .. } => {
                 self.storage.motor_table().and_then(|t| t.find(concept_id))
             }
@@ -552,7 +540,26 @@ impl<F: Flash, P: Pwm, C: Clock> Device<F, P, C> {
                 table
                     .find(p.concept_id)
                     .ok_or(WireError::UnknownConcept(p.concept_id))?;
+                self.playing_once = false;
                 self.player.play(p.concept_id, now);
+                Response::Ok
+            }
+            Request::PlayOnce(piece) => {
+                piece.check().map_err(WireError::Program)?;
+                // A new program overwrites the buffer the player may be reading: that one stops first.
+                if piece.first == 0 && self.playing_once {
+                    self.player.stop();
+                }
+                let scratch = self.scratch.space_mut();
+                let scratch = scratch.ok_or(WireError::Program(ProgramError::NoRoom))?;
+                let received = scratch.take(&piece).map_err(WireError::Program)?;
+                if !scratch.complete() {
+                    return Ok(Some(Response::Received {
+                        next_offset: received.into(),
+                    }));
+                }
+                self.playing_once = true;
+                self.player.play(ONCE_CONCEPT, now);
                 Response::Ok
             }
             Request::Stop => {

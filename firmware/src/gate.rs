@@ -3,7 +3,7 @@
 //!
 //! * Open to anyone: `Hello`, `TableStatus`, `TableVerify`, `DeviceInfo`, and `Stop`, which is carried out even when its
 //!   signature is wrong or replayed.
-//! * Changes (`TableBegin`, `TableChunk`, `TableActivate`, `TableActivateRollback`, `Play`) need a valid
+//! * Changes (`TableBegin`, `TableChunk`, `TableActivate`, `TableActivateRollback`, `Play`, `PlayOnce`) need a valid
 //!   signature, except in the provisioning state; a device without a key refuses them (`NoKey`) until it is
 //!   provisioned.
 //! * Scoring (`DemoBegin`, `Frame`, `DemoEnd`) is open, except that a demonstration begun by a signed
@@ -43,7 +43,7 @@ pub fn need(request: &Request) -> Need {
         | Request::TableChunk(_)
         | Request::TableActivate(_)
         | Request::TableActivateRollback(_) => Need::Signature,
-        Request::Play(_) => Need::Signature,
+        Request::Play(_) | Request::PlayOnce(_) => Need::Signature,
         Request::DemoBegin(_) | Request::Frame(_) | Request::DemoEnd => Need::DemoOwner,
         Request::SetKey(_) => Need::Provisioning,
     }

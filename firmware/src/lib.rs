@@ -32,7 +32,9 @@ mod layout;
 pub mod log_add;
 pub mod math;
 pub mod player;
+mod reply_cache;
 pub mod scorer;
+pub mod scratch;
 pub mod serial;
 pub mod storage;
 

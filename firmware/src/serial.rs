@@ -9,6 +9,7 @@ use marionette_protocol::{Header, Response, WireError, MAX_FRAME, MAX_PACKET};
 
 use crate::device::Device;
 use crate::hal::{Clock, Flash, Link, Pwm};
+use crate::scratch::ScratchSpace;
 
 /// The serial side of a device: COBS frames in and out over a [`Link`].
 pub struct SerialPort {
@@ -34,9 +35,9 @@ impl SerialPort {
     }
 
     /// Feeds received bytes to the device and writes its replies to `link`.
-    pub fn feed<F: Flash, P: Pwm, C: Clock>(
+    pub fn feed<F: Flash, P: Pwm, C: Clock, S: ScratchSpace>(
         &mut self,
-        device: &mut Device<F, P, C>,
+        device: &mut Device<F, P, C, S>,
         bytes: &[u8],
         link: &mut impl Link,
     ) {
@@ -61,9 +62,9 @@ impl SerialPort {
     }
 
     /// Reads what the link has (up to 4 KiB), handles it, and runs the player.
-    pub fn poll<F: Flash, P: Pwm, C: Clock>(
+    pub fn poll<F: Flash, P: Pwm, C: Clock, S: ScratchSpace>(
         &mut self,
-        device: &mut Device<F, P, C>,
+        device: &mut Device<F, P, C, S>,
         link: &mut impl Link,
     ) {
         let mut buf = [0u8; 64];

@@ -347,6 +347,19 @@ fn request() -> impl Strategy<Value = Request> {
         Just(Request::DemoEnd),
         any::<u16>().prop_map(|c| Request::Play(Play { concept_id: c })),
         Just(Request::Stop),
+        (
+            0u16..300,
+            0u16..300,
+            proptest::collection::vec((any::<[u16; 8]>(), any::<u16>()), 0..=4)
+        )
+            .prop_map(|(total, first, k)| Request::PlayOnce(once::PlayOnce {
+                total,
+                first,
+                keyframes: k
+                    .into_iter()
+                    .map(|(pulses_us, ms)| once::OnceKeyframe { pulses_us, ms })
+                    .collect(),
+            })),
     ]
 }
 

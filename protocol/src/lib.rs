@@ -11,6 +11,7 @@
 //! * [`frame`]: packets, COBS framing and the resynchronising [`FrameDecoder`].
 //! * [`auth`], [`signed`]: the device key, HMAC-SHA256 tags, signed requests and sealed replies.
 //! * [`table`]: the model table (HMMs read in place by the scorer) and the motor table, uploaded in chunks.
+//! * [`once`]: programs played once from the device's RAM (babbling), never written to flash.
 //! * [`recall`]: the recall decision (rule, calibrated scores, rejection, margin) both sides compute.
 //! * [`can`], [`isotp`], [`slcan`]: CAN frames, ISO 15765-2 segmentation, the Lawicel ASCII codec.
 //! * `host` (feature `std`): `Vec`-returning conveniences for the host.
@@ -28,6 +29,7 @@ pub mod frame;
 pub mod host;
 pub mod isotp;
 pub mod message;
+pub mod once;
 pub mod recall;
 pub mod signed;
 pub mod slcan;

@@ -48,6 +48,10 @@ pub enum Request {
     /// As [`Request::TableActivate`], and takes a table whose sequence is lower than the active one's
     /// (an explicit rollback; signed like every change).
     TableActivateRollback(TableKind),
+    /// A piece of a program to play once from RAM, never written to flash ([`crate::once`]); answered by
+    /// [`Response::Received`] (`next_offset`: keyframes received) until the piece that completes the
+    /// program, which starts it and is answered by [`Response::Ok`]. Signed like [`Request::Play`].
+    PlayOnce(crate::once::PlayOnce),
 }
 
 /// The key a device is provisioned with.
@@ -389,6 +393,8 @@ pub enum WireError {
         /// Sequence of the uploaded one.
         offered: u32,
     },
+    /// A program to play once ([`Request::PlayOnce`]) or one of its pieces is malformed; nothing plays.
+    Program(crate::once::ProgramError),
 }
 
 /// Why a request was [`WireError::Unauthenticated`]. Never says anything about the key.
@@ -462,6 +468,7 @@ impl core::fmt::Display for WireError {
                 "rolled back: the table's sequence {offered} is below the active table's {active} \
                  (activate it as an explicit rollback to take it)"
             ),
+            Self::Program(e) => write!(f, "program to play once: {e}"),
         }
     }
 }

@@ -45,6 +45,21 @@ fn len_of(head: &[u8]) -> usize {
 }
 
 impl<'a> MotorProgram<'a> {
+    /// A program over `durations` (2 bytes per keyframe, little-endian) and `keyframes` (16 bytes per
+    /// keyframe), laid out as in a record (a RAM copy, for programs played once); `None` when the lengths
+    /// do not agree or there is no keyframe.
+    pub fn from_parts(concept_id: u16, durations: &'a [u8], keyframes: &'a [u8]) -> Option<Self> {
+        let n = keyframes.len() / (2 * CHANNELS);
+        if n == 0 || !keyframes.len().is_multiple_of(2 * CHANNELS) || durations.len() < 2 * n {
+            return None;
+        }
+        Some(Self {
+            concept_id,
+            durations,
+            keyframes,
+        })
+    }
+
     /// Number of keyframes.
     pub fn len(&self) -> usize {
         self.keyframes.len() / (2 * CHANNELS)

@@ -18,6 +18,7 @@ use bxcan::{Data, ExtendedId, Fifo, Frame, Id, StandardId};
 use critical_section::Mutex;
 use heapless::Deque;
 use marionette_firmware::protocol::can::{CanFrame, CanIds};
+use marionette_firmware::scratch::ScratchSpace;
 use marionette_firmware::{CanPort, Clock, Device, Flash, Pwm};
 use stm32f4::stm32f405::{interrupt, Interrupt, NVIC};
 
@@ -191,7 +192,10 @@ impl CanLink {
     /// Hands up to two received frames to the device (each may complete a request, as a feature frame
     /// does in one CAN frame: so the player's tick between passes stays on schedule), sends what its port
     /// has queued.
-    pub fn poll<F: Flash, P: Pwm, C: Clock>(&mut self, device: &mut Device<F, P, C>) {
+    pub fn poll<F: Flash, P: Pwm, C: Clock, S: ScratchSpace>(
+        &mut self,
+        device: &mut Device<F, P, C, S>,
+    ) {
         for _ in 0..2 {
             let Some(frame) = with_bus(|b| {
                 let _ = b.can.enable_non_blocking();

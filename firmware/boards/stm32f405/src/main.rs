@@ -32,8 +32,9 @@ mod watchdog;
 use core::mem::MaybeUninit;
 
 use cortex_m_rt::{entry, exception, ExceptionFrame};
+use marionette_firmware::scratch::Scratch;
 use marionette_firmware::{Device, Link, PlayerConfig, SerialPort};
-use marionette_protocol::{DeviceInfo, MAX_BOARD_NAME};
+use marionette_protocol::{DeviceInfo, StorageKind, MAX_BOARD_NAME};
 use stm32f4::stm32f405 as pac;
 
 const _: () = assert!(pins::BOARD_NAME.len() <= MAX_BOARD_NAME);
@@ -44,8 +45,14 @@ const _: () = assert!(pins::BOARD_NAME.len() <= MAX_BOARD_NAME);
 /// servo frame.
 const READ_PER_PASS: usize = 16;
 
-/// The controller as the board runs it.
-type Controller = Device<store::Store, servo::Servos, time::Micros>;
+/// The controller as the board runs it; the program played once lives in CCM.
+type Controller = Device<store::Store, servo::Servos, time::Micros, Option<&'static mut Scratch>>;
+
+/// The buffer of programs played once (4.5 KiB), in CCM: SRAM has no room left beside the stack. Only a
+/// chip whose flash answers gets it — QEMU has no CCM (and no flash controller), and where the tables live
+/// in RAM anyway an upload wears no flash, so the host is told `NoRoom` and uploads.
+#[link_section = ".ccmram.scratch"]
+static mut SCRATCH: MaybeUninit<Scratch> = MaybeUninit::uninit();
 
 /// The serial port's frame buffers (3 KiB), in `.bss`.
 static mut SERIAL_PORT: SerialPort = SerialPort::new();
@@ -116,14 +123,28 @@ fn boot() -> (
     let store = store::Store::detect(dp.FLASH);
     let storage = store.kind();
     let layout = store.layout();
+    // Safety: `boot` runs once, so this is the only reference to SCRATCH; all zeros is a valid empty
+    // buffer, written in place so that no 4.5 KiB temporary sits on the stack.
+    let scratch = (storage == StorageKind::Flash).then(|| unsafe {
+        let slot = &mut *core::ptr::addr_of_mut!(SCRATCH);
+        core::ptr::write_bytes(slot.as_mut_ptr(), 0, 1);
+        slot.assume_init_mut()
+    });
     // Safety: `boot` runs once (Peripherals::take above succeeds only once), so this is the only
     // reference to DEVICE.
     let slot = unsafe { &mut *core::ptr::addr_of_mut!(DEVICE) };
     // Both layouts fit their stores by construction (layout.rs); a failure is a build mistake. Written
     // straight into the static, so that one `Device`-sized temporary at most sits on the stack.
     let device = slot.write(
-        Device::new(store, servos, micros, layout, PlayerConfig::DEFAULT)
-            .unwrap_or_else(|_| safe_reset()),
+        Device::with_scratch(
+            store,
+            servos,
+            micros,
+            layout,
+            PlayerConfig::DEFAULT,
+            scratch,
+        )
+        .unwrap_or_else(|_| safe_reset()),
     );
     // A person held the provisioning input (or QEMU, whose GPIO reads 0): the device takes a key, and
     // unsigned changes until it has one. Otherwise only changes signed with the stored key.
