@@ -42,6 +42,23 @@ pub fn generated() -> Vec<(&'static str, String, Vec<u8>)> {
         device_script(&hello),
     ));
     out.push(("device", "cut-uploads".into(), cut_script()));
+    // A program played once from RAM, in one piece (its body fits the script's 63-byte request).
+    let once = Request::PlayOnce(marionette_protocol::once::PlayOnce {
+        total: 2,
+        first: 0,
+        keyframes: heapless::Vec::from_slice(&[
+            marionette_protocol::once::OnceKeyframe {
+                pulses_us: [1500; 8],
+                ms: 100,
+            },
+            marionette_protocol::once::OnceKeyframe {
+                pulses_us: [1800; 8],
+                ms: 0,
+            },
+        ])
+        .expect("two keyframes fit a piece"),
+    });
+    out.push(("device", "play-once".into(), device_script(&once)));
     let mem = small_memory();
     let value = serde_json::to_vec(&mem).expect("a memory serialises");
     out.push(("memory", "learned-json".into(), tagged(1, &value)));

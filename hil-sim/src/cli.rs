@@ -75,6 +75,10 @@ pub struct Args {
     /// dropped=D flipped=F delayed=L to-host ...`.
     #[arg(long, value_name = "FILE")]
     pub fault_report: Option<PathBuf>,
+    /// Append one line to FILE at shutdown saying how much the flash was worn since start:
+    /// `sectors_erased=N programs=M` (a motor-table upload erases a sector; a program played once none).
+    #[arg(long, value_name = "FILE")]
+    pub flash_report: Option<PathBuf>,
     /// Boot in the provisioning state, as a board whose provisioning input is held at boot: the device
     /// takes a key (`marionette provision`), which ends the state, and carries out unsigned changes until
     /// then. Without it, a device that has no key refuses every change (`Unauthenticated(NoKey)`).
@@ -223,19 +227,26 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let signal = signals.wait().context("waiting for SIGINT or SIGTERM")?;
     eprintln!("hil-sim: {signal}, shutting down");
     if let Some(path) = &args.fault_report {
-        let line = emulator.fault_summary();
-        std::fs::OpenOptions::new()
-            .create(true)
-            .append(true)
-            .open(path)
-            .and_then(|mut f| writeln!(f, "{line}"))
+        append_line(path, &emulator.fault_summary())
             .with_context(|| format!("appending to the fault report {}", path.display()))?;
+    }
+    if let Some(path) = &args.flash_report {
+        append_line(path, &emulator.flash_summary())
+            .with_context(|| format!("appending to the flash report {}", path.display()))?;
     }
     let flash = emulator.endpoints().flash.clone();
     emulator
         .shutdown()
         .with_context(|| format!("flushing flash file {}", flash.display()))?;
     Ok(())
+}
+
+fn append_line(path: &std::path::Path, line: &str) -> std::io::Result<()> {
+    std::fs::OpenOptions::new()
+        .create(true)
+        .append(true)
+        .open(path)
+        .and_then(|mut f| writeln!(f, "{line}"))
 }
 
 fn write_plant_svg(

@@ -272,6 +272,16 @@ impl Emulator {
         )
     }
 
+    /// The flash's wear since the emulator started: `sectors_erased=N programs=M`.
+    pub fn flash_summary(&self) -> String {
+        lock(&self.device)
+            .firmware()
+            .storage()
+            .flash()
+            .wear()
+            .to_string()
+    }
+
     /// Stops the links (removing the symbolic links) and flushes the flash file.
     pub fn shutdown(mut self) -> Result<(), FlashFileError> {
         self.stop_links();

@@ -81,6 +81,26 @@ pub struct SimFlash {
     file: Option<(File, PathBuf)>,
     power: Power,
     io_error: Option<String>,
+    wear: Wear,
+}
+
+/// What the flash has done since this [`SimFlash`] was made: the wear a real chip would take.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct Wear {
+    /// Sectors erased (an erase of several sectors counts each).
+    pub sectors_erased: usize,
+    /// Program operations.
+    pub programs: usize,
+}
+
+impl std::fmt::Display for Wear {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "sectors_erased={} programs={}",
+            self.sectors_erased, self.programs
+        )
+    }
 }
 
 impl SimFlash {
@@ -91,6 +111,7 @@ impl SimFlash {
             file: None,
             power: Power::default(),
             io_error: None,
+            wear: Wear::default(),
         }
     }
 
@@ -152,6 +173,11 @@ impl SimFlash {
     /// Writes (erases and programs) done so far, the torn one included.
     pub fn writes(&self) -> usize {
         self.nor.writes()
+    }
+
+    /// Sectors erased and programs done since this flash was made (successful ones).
+    pub fn wear(&self) -> Wear {
+        self.wear
     }
 
     /// The power flag this flash cuts.
@@ -233,11 +259,17 @@ impl Flash for SimFlash {
 
     fn erase(&mut self, offset: usize, len: usize) -> Result<(), FlashError> {
         let result = self.nor.erase(offset, len);
+        if result.is_ok() {
+            self.wear.sectors_erased += len.div_ceil(ERASE_SIZE);
+        }
         self.after(offset, len, result)
     }
 
     fn program(&mut self, offset: usize, data: &[u8]) -> Result<(), FlashError> {
         let result = self.nor.program(offset, data);
+        if result.is_ok() {
+            self.wear.programs += 1;
+        }
         self.after(offset, data.len(), result)
     }
 }

@@ -176,7 +176,7 @@ impl<T: Transport> Client<T> {
         }
     }
 
-    fn unexpected(&self, what: &str, reply: &Response) -> LinkError {
+    pub(crate) fn unexpected(&self, what: &str, reply: &Response) -> LinkError {
         LinkError::Unexpected {
             link: self.describe(),
             what: what.into(),
@@ -359,7 +359,7 @@ impl<T: Transport> Client<T> {
         self.stray + self.transport.dropped()
     }
 
-    fn expect_ok(&mut self, req: &Request) -> Result<(), LinkError> {
+    pub(crate) fn expect_ok(&mut self, req: &Request) -> Result<(), LinkError> {
         match self.request(req)? {
             Response::Ok | Response::Received { .. } => Ok(()),
             other => Err(self.unexpected(&short(req), &other)),

@@ -132,6 +132,15 @@ pub enum LinkError {
         #[source]
         source: marionette_protocol::table::TableError,
     },
+    /// A program to play once that the device would refuse (checked before anything is sent).
+    #[error("{link}: the program to play once is malformed")]
+    BadProgram {
+        /// The link.
+        link: String,
+        /// What is wrong with it.
+        #[source]
+        source: marionette_protocol::once::ProgramError,
+    },
     /// The counter file could not give a counter for a signed request.
     #[error("{link}: cannot sign the request")]
     Counter {

@@ -6,6 +6,7 @@ pub mod any;
 pub mod client;
 pub mod error;
 pub mod hil_sim;
+mod once;
 pub mod port;
 pub mod process;
 pub mod ready;

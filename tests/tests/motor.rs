@@ -5,13 +5,24 @@
 //! the device, its player, the plant and the camera all live on that clock, and the host's motor commands
 //! are told the same), and babbling places 10 temporary goals with one practice round (`--goals`,
 //! `--rehearsals`) instead of 40 and 3. Everything else is the same path as a real session.
+//!
+//! Babbling's and practice's programs are played once from the device's RAM: no motor table is uploaded
+//! (the device's motor table stays empty) and hil-sim's `--flash-report` counts the sectors erased.
 
 use std::path::Path;
-use std::time::Instant;
+use std::time::{Duration, Instant};
 
 use marionette_host::data::{self, FeatureConfig};
 use marionette_host::learner::{Learner, LearnerConfig, Memory, OracleTeacher};
-use marionette_tests::{ok, repo_root, start_owned};
+use marionette_host::motor::babble::observe;
+use marionette_host::motor::camera::CameraClient;
+use marionette_host::motor::device_body::DeviceBody;
+use marionette_host::motor::perform::{
+    concept_hmm, learn_program, recognised_by, PlanConfig, Start,
+};
+use marionette_link::{Client, ClientConfig, Signer};
+use marionette_protocol::TableKind;
+use marionette_tests::{ok, repo_root, start_owned, OwnedSim};
 
 const SPEED: &str = "4";
 
@@ -45,11 +56,14 @@ fn babble_then_perform_one_concept_through_hil_sim() {
     assert!(memory.motor.program(id).is_none());
 
     let camera = dir.path().join("camera.sock");
+    let report = dir.path().join("flash.txt");
     let sim = start_owned(&[
         "--camera".as_ref(),
         camera.as_os_str(),
         "--speed".as_ref(),
         SPEED.as_ref(),
+        "--flash-report".as_ref(),
+        report.as_os_str(),
     ]);
     let port = sim.serial().display().to_string();
     let link = ["--port", &port, "--timeout-ms", "2000", "--speed", SPEED];
@@ -94,6 +108,11 @@ fn babble_then_perform_one_concept_through_hil_sim() {
     );
     assert_eq!(saved.models, memory.models);
     assert_eq!(saved.motor.programs.len(), 1);
+    assert_eq!(
+        motor_table_of(&sim),
+        None,
+        "babbling uploaded a motor table (a sector erase) instead of playing from RAM"
+    );
 
     let wall = Instant::now();
     let svg = dir.path().join("perform.svg");
@@ -123,4 +142,111 @@ fn babble_then_perform_one_concept_through_hil_sim() {
     assert!(rms.is_finite() && rms <= 0.10, "rms_error_fraction {rms}");
     assert_eq!(json["recognized_as"], concept, "{json}");
     assert!(std::fs::read_to_string(&svg).unwrap().contains("<polyline"));
+    assert_eq!(motor_table_of(&sim), None, "perform uploaded a motor table");
+    let (erased, programs) = wear_at_exit(sim, &report);
+    eprintln!("flash: {erased} sectors erased, {programs} programs");
+    // Only the key store's: the provisioning and the signed counter's lease.
+    assert!(erased <= 2, "{erased} sectors erased");
+}
+
+/// The device's active motor table (sequence, length), asked unsigned (`TableStatus` is open).
+fn motor_table_of(sim: &OwnedSim) -> Option<(u32, u32)> {
+    let port = sim.serial().display().to_string();
+    let mut client = marionette_link::open(&port, false, ClientConfig::default()).unwrap();
+    let status = client.table_status(TableKind::Motor).unwrap();
+    status.active.map(|a| (a.sequence, a.len))
+}
+
+/// Stops hil-sim and reads its `--flash-report` line: (sectors erased, programs).
+fn wear_at_exit(sim: OwnedSim, report: &Path) -> (usize, usize) {
+    sim.sim.terminate().unwrap();
+    let line = std::fs::read_to_string(report).unwrap();
+    let field = |name: &str| -> usize {
+        line.split_whitespace()
+            .find_map(|f| f.strip_prefix(name))
+            .and_then(|v| v.parse().ok())
+            .unwrap_or_else(|| panic!("no {name} in the flash report {line:?}"))
+    };
+    (field("sectors_erased="), field("programs="))
+}
+
+/// Flash wear of babbling one concept as `marionette babble` does (40 goals, up to 5 practice rounds),
+/// played once from RAM and, for comparison, as one motor-table upload per play (how babbling played
+/// before `PlayOnce`). Prints the figures of hil-sim's README. Minutes of wall time:
+/// `cargo test --release -p marionette-tests --test motor flash_wear -- --ignored --nocapture`.
+#[test]
+#[ignore]
+fn flash_wear_of_babbling_one_concept() {
+    let dir = tempfile::tempdir().unwrap();
+    let memory = learned_memory(&dir.path().join("memory.json"));
+    for concept in ["brace", "tick"] {
+        for via_flash in [false, true] {
+            let camera = dir.path().join("camera.sock");
+            let report = dir.path().join(format!("flash-{concept}-{via_flash}.txt"));
+            let sim = start_owned(&[
+                "--camera".as_ref(),
+                camera.as_os_str(),
+                "--speed".as_ref(),
+                "8".as_ref(),
+                "--flash-report".as_ref(),
+                report.as_os_str(),
+            ]);
+            let id = memory
+                .concepts
+                .iter()
+                .find(|c| c.name == concept)
+                .unwrap()
+                .id;
+            let port = sim.serial().display().to_string();
+            let link = marionette_link::open(&port, false, ClientConfig::default()).unwrap();
+            let mut client: Client<_> = link;
+            client.set_signer(Some(Signer::from_key_file(&sim.key).unwrap()));
+            let camera = CameraClient::connect(camera.to_str().unwrap()).unwrap();
+            let (plays, uploads) = {
+                let mut body = DeviceBody::new(&mut client, &camera, 8.0);
+                body.via_flash = via_flash;
+                let cfg = PlanConfig::default();
+                let rest = [1500; 8];
+                let centre = observe(&mut body, rest, cfg.babble.rate_hz).unwrap();
+                let learner = Learner {
+                    memory: memory.clone(),
+                };
+                let mut known = Default::default();
+                let hmm = concept_hmm(&memory, id).unwrap().clone();
+                let wall = Instant::now();
+                let (_, r) = learn_program(
+                    &mut body,
+                    id,
+                    &hmm,
+                    Start {
+                        pose: rest,
+                        seen: centre,
+                    },
+                    &mut known,
+                    &cfg,
+                    &recognised_by(&learner, id),
+                )
+                .unwrap();
+                eprintln!(
+                    "{concept}: {} batches, {} practice rounds, {:.0} s wall",
+                    r.batches,
+                    r.practice_rounds,
+                    wall.elapsed().as_secs_f64()
+                );
+                (r.batches + r.practice_rounds, body.uploads)
+            };
+            drop(client);
+            std::thread::sleep(Duration::from_millis(100));
+            let (erased, programs) = wear_at_exit(sim, &report);
+            eprintln!(
+                "{concept} {}: ~{plays} plays, {uploads} motor-table uploads, {erased} sectors erased, {programs} programs",
+                if via_flash { "as motor tables" } else { "played once from RAM" }
+            );
+            if via_flash {
+                assert!(uploads > 0 && erased >= uploads, "{erased} {uploads}");
+            } else {
+                assert_eq!(uploads, 0);
+            }
+        }
+    }
 }

@@ -1,17 +1,19 @@
-//! The real body: motor tables uploaded to the device over its link, played open loop while the camera
-//! records. The device's watchdog is fed while a program plays, and a feed that came too late (the
+//! The real body: programs played open loop while the camera records, each sent to the device's RAM and
+//! played once (`Request::PlayOnce`: no flash written; babbling's batches and practice plays), or, when
+//! longer than the device's scratch buffer, uploaded as a motor table (one sector erase). The device's watchdog is fed while a program plays, and a feed that came too late (the
 //! program may have been cut short and the strings walked to rest) fails the play.
 
 use std::time::{Duration, Instant};
 
 use marionette_protocol::message::TableKind;
+use marionette_protocol::once::{OnceKeyframe, ProgramError, MAX_ONCE_KEYFRAMES};
 use marionette_protocol::table::{motor_table, ProgramSpec};
 
 use super::camera::CameraClient;
 use super::{Body, Frame, MotorError, Pose};
 use marionette_link::{Client, Transport};
 
-/// The concept id under which babbling and performing upload their programs.
+/// The concept id under which a program too long to be played once is uploaded.
 pub const SCRATCH_ID: u16 = 0xFFFF;
 
 /// The device's watchdog: a program stops, and the strings walk to rest, after this much link silence
@@ -32,6 +34,12 @@ pub struct DeviceBody<'a, T: Transport> {
     pub speed: f64,
     /// Plays repeated because a feed of the watchdog may have come too late.
     pub late_feeds: usize,
+    /// Programs uploaded to flash as a motor table (too long to be played once from RAM, or `via_flash`).
+    pub uploads: usize,
+    /// Every program goes to flash as a motor table, as before the device could play once from RAM: set
+    /// when the device's firmware cannot decode `PlayOnce` (it answers `BadFrame`) or has no RAM for it
+    /// (`NoRoom`), or to measure the flash wear that costs.
+    pub via_flash: bool,
 }
 
 /// When the previous request went out: the host's clock, and the camera's (the device's, in hil-sim).
@@ -132,7 +140,24 @@ impl<'a, T: Transport> DeviceBody<'a, T> {
             camera,
             speed,
             late_feeds: 0,
+            uploads: 0,
+            via_flash: false,
         }
+    }
+
+    /// Uploads the program as a motor table (a sector erase) and plays it; returns when the play went out.
+    fn upload_and_play(&mut self, keyframes: &[Pose], timing: &[u16]) -> Result<Sent, MotorError> {
+        let table = motor_table(&[ProgramSpec {
+            concept_id: SCRATCH_ID,
+            timing: marionette_protocol::table::Timing::PerKeyframe(timing),
+            keyframes,
+        }])
+        .map_err(MotorError::Table)?;
+        self.client.upload(TableKind::Motor, &table)?;
+        self.uploads += 1;
+        let fed = self.sent_now();
+        self.client.play(SCRATCH_ID)?;
+        Ok(fed)
     }
 
     fn play_once(
@@ -145,16 +170,39 @@ impl<'a, T: Transport> DeviceBody<'a, T> {
         if let Some(last) = timing.last_mut() {
             *last = 0;
         }
-        let table = motor_table(&[ProgramSpec {
-            concept_id: SCRATCH_ID,
-            timing: marionette_protocol::table::Timing::PerKeyframe(&timing),
-            keyframes,
-        }])
-        .map_err(MotorError::Table)?;
-        self.client.upload(TableKind::Motor, &table)?;
-        let mut fed = self.sent_now();
+        let mut fed = None;
+        if keyframes.len() <= MAX_ONCE_KEYFRAMES && !self.via_flash {
+            let once: Vec<OnceKeyframe> = keyframes
+                .iter()
+                .zip(&timing)
+                .map(|(&pulses_us, &ms)| OnceKeyframe { pulses_us, ms })
+                .collect();
+            let camera = self.camera;
+            let mut at = None;
+            match self.client.play_once(&once, || {
+                at = Some(Sent {
+                    wall: Instant::now(),
+                    camera_ms: camera.newest_t_ms().map(|c| c.0),
+                })
+            }) {
+                Ok(()) => fed = Some(at.unwrap_or_else(|| self.sent_now())),
+                // A firmware from before `PlayOnce` cannot decode it; a board without RAM to spare
+                // (whose tables then live in RAM too: no flash wear) has no room for it.
+                Err(marionette_link::LinkError::Refused {
+                    error:
+                        marionette_protocol::WireError::BadFrame
+                        | marionette_protocol::WireError::Program(ProgramError::NoRoom),
+                    ..
+                }) => self.via_flash = true,
+                Err(e) => return Err(e.into()),
+            }
+        }
+        let mut fed = match fed {
+            Some(fed) => fed,
+            None => self.upload_and_play(keyframes, &timing)?,
+        };
         let start = fed.wall;
-        self.client.play(SCRATCH_ID)?;
+
         let length_ms = timing.iter().map(|&d| d as f64).sum::<f64>() + tail_ms;
         let speed = self.speed.max(1e-3);
         // The camera's time at `start`, estimated from the frame that arrived quickest: the device's
