@@ -9,8 +9,10 @@
 //! does not answer); the `Device`, whose player puts the rest pulses into the compare registers, in its
 //! provisioning state when the input was held; only then the servo pins to the timers; USART3; CAN2 when it
 //! answers. Then the loop: feed the watchdog, hand a few
-//! received bytes to the serial port, run the player, serve CAN, send queued bytes, and run a flash erase
-//! that a `Busy` reply promised once that reply is out.
+//! received bytes to the serial port, run the player, serve CAN, send queued bytes, run a flash erase
+//! that a `Busy` reply promised once that reply is out, and, when nothing is left to do, sleep (`WFI`)
+//! until an interrupt: a received byte (USART3), a CAN frame (FIFO 0), or SysTick, which fires every
+//! millisecond so that the player's 20 ms servo frames and the watchdog's feed keep their schedule.
 #![no_std]
 #![no_main]
 
@@ -98,6 +100,11 @@ fn serve(
             serial.flush();
             device.erase_step();
         }
+        // Nothing to do: sleep until an interrupt. A byte that arrives between the check and the WFI waits
+        // at most one SysTick (1 ms). The transmitter has no interrupt: the loop never sleeps while it sends.
+        if serial.idle() && !device.erase_due() && !can.as_ref().is_some_and(|c| c.is_sending()) {
+            cortex_m::asm::wfi();
+        }
     }
 }
 
@@ -156,6 +163,7 @@ fn boot() -> (
     // Safety: as DEVICE above: `boot` runs once, so this is the only reference to SERIAL.
     let serial_slot = unsafe { &mut *core::ptr::addr_of_mut!(SERIAL) };
     let serial = serial_slot.write(uart::Serial::start(dp.USART3, &clocks));
+    start_systick(clocks.core_hz);
     let can = can::CanLink::start(&clocks);
     device.set_info(DeviceInfo {
         board: heapless::String::try_from(pins::BOARD_NAME).unwrap_or_default(),
@@ -167,6 +175,20 @@ fn boot() -> (
     });
     (device, serial, can, watchdog)
 }
+
+/// Wakes the main loop every millisecond (see [`serve`]); the interrupt itself has nothing to do.
+fn start_systick(core_hz: u32) {
+    // Safety: only `boot` calls this, once; nothing else uses SysTick.
+    let mut syst = unsafe { cortex_m::Peripherals::steal() }.SYST;
+    syst.set_clock_source(cortex_m::peripheral::syst::SystClkSource::Core);
+    syst.set_reload((core_hz / 1000).clamp(2, 0x00FF_FFFF) - 1);
+    syst.clear_current();
+    syst.enable_interrupt();
+    syst.enable_counter();
+}
+
+#[exception]
+fn SysTick() {}
 
 /// Servo pins back to their safe state, then a reset.
 fn safe_reset() -> ! {

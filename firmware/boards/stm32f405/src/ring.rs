@@ -48,6 +48,12 @@ impl<const N: usize> Ring<N> {
         true
     }
 
+    /// True when no byte waits. Consumer only.
+    pub fn is_empty(&self) -> bool {
+        self.tail.load(Ordering::Relaxed) & Self::MASK
+            == self.head.load(Ordering::Acquire) & Self::MASK
+    }
+
     /// Moves up to `out.len()` bytes out; returns how many. Consumer only.
     pub fn pop_into(&self, out: &mut [u8]) -> usize {
         let mut tail = self.tail.load(Ordering::Relaxed) & Self::MASK;

@@ -84,6 +84,11 @@ impl Serial {
         }
     }
 
+    /// True when nothing was received that the loop has not read, and nothing waits to be sent.
+    pub fn idle(&self) -> bool {
+        RX.is_empty() && self.tx.is_empty()
+    }
+
     /// Sends everything queued and waits until the last bit has left (before the chip stalls erasing
     /// flash). Bounded: about 100 µs per byte at 115200 baud.
     pub fn flush(&mut self) {
