@@ -250,3 +250,53 @@ fn flash_wear_of_babbling_one_concept() {
         }
     }
 }
+
+/// A keep-alive that reaches the device after its watchdog's 500 ms of device time fails babbling with the
+/// watchdog error (after the plays' retries), at a high speed and a low one, instead of babbling on with
+/// what the camera saw of strings walking to rest. hil-sim holds bytes to the device back (`--delay-ms` of
+/// wall time: that times `--speed` of device time, 800 ms in both runs).
+#[test]
+fn a_late_keep_alive_fails_babbling_with_the_watchdog_error() {
+    let dir = tempfile::tempdir().unwrap();
+    let memory_path = dir.path().join("memory.json");
+    learned_memory(&memory_path);
+    for (speed, delay_ms) in [("8", "100"), ("2", "400")] {
+        let camera = dir.path().join(format!("camera-{speed}.sock"));
+        let sim = start_owned(&[
+            "--camera".as_ref(),
+            camera.as_os_str(),
+            "--speed".as_ref(),
+            speed.as_ref(),
+            "--delay-prob".as_ref(),
+            "0.05".as_ref(),
+            "--delay-ms".as_ref(),
+            delay_ms.as_ref(),
+            "--fault-dir".as_ref(),
+            "to-device".as_ref(),
+            "--fault-seed".as_ref(),
+            "3".as_ref(),
+        ]);
+        let port = sim.serial().display().to_string();
+        let out = sim
+            .marionette()
+            .arg("babble")
+            .args(["--port", &port, "--timeout-ms", "3000", "--speed", speed])
+            .arg("--camera")
+            .arg(&camera)
+            .arg("--memory")
+            .arg(&memory_path)
+            .args(["--concept", "tick", "--goals", "2", "--rehearsals", "0"])
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(
+            !out.status.success(),
+            "babbling went on at speed {speed}: {err}"
+        );
+        assert!(
+            err.contains("keep-alive came up to")
+                && err.contains("watchdog stops a program after 500 ms"),
+            "speed {speed}: {err}"
+        );
+    }
+}
