@@ -1,8 +1,9 @@
 //! The emulated servo outputs: every change of a channel's pulse width, with its time.
 
 use std::collections::VecDeque;
-use std::fs::File;
+use std::fs::{File, OpenOptions};
 use std::io::{self, BufWriter, Write};
+use std::os::unix::fs::OpenOptionsExt;
 use std::path::Path;
 use std::sync::{Arc, Mutex, MutexGuard};
 
@@ -98,9 +99,31 @@ pub struct PwmLogWriter {
 }
 
 impl PwmLogWriter {
-    /// Creates (truncates) `path` for the changes of `pwm`.
+    /// Creates `path` (a regular file there is truncated) for the changes of `pwm`. A symbolic link,
+    /// a folder, a device or a FIFO there is refused and left alone: the log is not written through a
+    /// link into whatever it points at (opened with `O_NOFOLLOW`, so a link made meanwhile is refused too).
     pub fn create(pwm: RecordingPwm, path: &Path) -> io::Result<Self> {
-        let mut out = BufWriter::new(File::create(path)?);
+        if let Ok(meta) = std::fs::symlink_metadata(path) {
+            let what = match meta.file_type() {
+                t if t.is_symlink() => Some("a symbolic link"),
+                t if t.is_dir() => Some("a folder"),
+                t if !t.is_file() => Some("not a regular file (a device, FIFO or socket)"),
+                _ => None,
+            };
+            if let Some(what) = what {
+                return Err(io::Error::new(
+                    io::ErrorKind::InvalidInput,
+                    format!("{what}: the PWM log goes only to a new or regular file"),
+                ));
+            }
+        }
+        let file = OpenOptions::new()
+            .write(true)
+            .create(true)
+            .truncate(true)
+            .custom_flags(nix::fcntl::OFlag::O_NOFOLLOW.bits())
+            .open(path)?;
+        let mut out = BufWriter::new(file);
         writeln!(out, "# t_us channel pulse_us")?;
         Ok(Self { pwm, out, next: 0 })
     }
@@ -137,5 +160,27 @@ mod tests {
         let (rest, next) = log.since(1);
         assert_eq!((rest[0].pulse_us, next), (1600, 2));
         assert!(log.since(2).0.is_empty());
+    }
+
+    #[test]
+    fn the_log_refuses_a_link_or_a_folder_and_leaves_them_alone() {
+        let dir = tempfile::tempdir().unwrap();
+        let pwm = RecordingPwm::new(SimClock::manual());
+        let target = dir.path().join("precious.txt");
+        std::fs::write(&target, "keep me").unwrap();
+        let link = dir.path().join("pwm.log");
+        std::os::unix::fs::symlink(&target, &link).unwrap();
+        let e = PwmLogWriter::create(pwm.clone(), &link).err().unwrap();
+        assert!(e.to_string().starts_with("a symbolic link"), "{e}");
+        assert_eq!(std::fs::read_to_string(&target).unwrap(), "keep me");
+        let e = PwmLogWriter::create(pwm.clone(), dir.path()).err().unwrap();
+        assert!(e.to_string().starts_with("a folder"), "{e}");
+        // A regular file is the log's: truncated, then the header.
+        let mut w = PwmLogWriter::create(pwm, &target).unwrap();
+        w.drain().unwrap();
+        assert_eq!(
+            std::fs::read_to_string(&target).unwrap(),
+            "# t_us channel pulse_us\n"
+        );
     }
 }
