@@ -11,7 +11,9 @@ use marionette_host::data::{self, Demo, FeatureConfig};
 use marionette_host::eval::{folds, open_set, order_seed, protocols};
 use marionette_host::hmm::Sequence;
 use marionette_host::learner::reject::{self, per_frame, HeldOutDemo, RejectConfig, Thresholds};
-use marionette_host::learner::{ConceptId, Learner, LearnerConfig, Memory, ModelId, OracleTeacher};
+use marionette_host::learner::{
+    ConceptId, Judgment, Learner, LearnerConfig, Memory, ModelId, OracleTeacher, Teacher,
+};
 
 fn env_list(name: &str, default: &str) -> Vec<u64> {
     std::env::var(name)
@@ -383,54 +385,137 @@ fn rejection_rules_side_by_side() {
     }
 }
 
-/// What `teach --reject` could save if a rejected demo went straight to "is this a new concept?": over
-/// the teaching of every split, a new concept's first demo that the memory rejects saves the punishments
-/// its guesses earn; a taught concept's demo that it rejects costs one question ("no, it is known").
+/// The oracle, counting its punishments and the "is it a new concept?" questions it is asked.
+#[derive(Default)]
+struct Counting {
+    inner: OracleTeacher,
+    punished: usize,
+    said_new: usize,
+    said_known: usize,
+}
+
+impl Teacher for Counting {
+    fn judge(&mut self, concept: ConceptId) -> Judgment {
+        let j = self.inner.judge(concept);
+        self.punished += usize::from(j == Judgment::Punish);
+        j
+    }
+    fn name_new_concept(&mut self, concept: ConceptId) -> String {
+        self.inner.name_new_concept(concept)
+    }
+    fn is_new_concept(&mut self) -> bool {
+        let new = self.inner.is_new_concept();
+        if new {
+            self.said_new += 1;
+        } else {
+            self.said_known += 1;
+        }
+        new
+    }
+}
+
+/// One teaching of `train` (with rejection or not), then recall of `test`: the counts and the memory.
+fn teach_counting(
+    train: &[&Demo],
+    test: &[&Demo],
+    seed: u64,
+    rejects: bool,
+) -> (Counting, usize, Memory) {
+    let feats = FeatureConfig::default();
+    let mut l = Learner::new(LearnerConfig::default(), seed);
+    if rejects {
+        l.memory.reject = Some(RejectConfig::default());
+    }
+    let mut t = Counting::default();
+    for d in train {
+        t.inner.present(&d.concept);
+        l.observe(&feats.extract(d), &mut t).unwrap();
+    }
+    let right = test
+        .iter()
+        .filter(|d| {
+            l.recall(&feats.extract(d))
+                .and_then(|r| l.memory.concept(r.concept).map(|c| c.name == d.concept))
+                .unwrap_or(false)
+        })
+        .count();
+    (t, right, l.memory)
+}
+
+/// `teach --reject`'s question measured: every split taught twice by the oracle, once by a memory that
+/// rejects (a demo it rejects asks "is it a new concept?" first) and once by one that does not, on the
+/// same draws; punishments, questions (answered new / known) and recall accuracy on the split's test
+/// demos. All concepts are taught (no open set): the question only changes the dialogue.
 #[test]
 #[ignore = "minutes of CPU: a measurement, see host/README.md"]
-fn punishments_a_rejecting_robot_would_save() {
+fn punishments_saved_by_asking_if_a_rejected_demo_is_new() {
     let path =
         std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../data/dollar1/classes.jsonl");
     let demos = data::load(&path).unwrap();
     let seeds = env_list("OPEN_SET_SEEDS", "1,4");
     let k = env_list("OPEN_SET_K", "5")[0] as usize;
-    let feats = FeatureConfig::default();
-    let (mut new_n, mut new_rejected, mut saved, mut punished) = (0, 0, 0, 0);
-    let (mut known_n, mut known_rejected) = (0, 0);
+    let n_folds = env_list("OPEN_SET_FOLDS", "0")[0] as usize;
+    let mut splits: Vec<(&str, Vec<Demo>, Vec<Demo>, u64)> = Vec::new();
     for &seed in &seeds {
         for (g, group) in protocols::groups(&demos, false).unwrap() {
             let s = seed ^ g.len() as u64;
-            let (train, _) = protocols::user_dependent_split(&group, k, s);
-            let mut l = Learner::new(LearnerConfig::default(), s ^ 0x5EED);
-            let mut teacher = OracleTeacher::new();
-            for d in &train {
-                let x = feats.extract(d);
-                let is_new = !l.memory.concepts.iter().any(|c| c.name == d.concept);
-                let rejected = !l.memory.models.is_empty() && {
-                    let th = Thresholds::calibrate(&l.memory, &RejectConfig::default());
-                    reject::decide(&l.memory, &th, &l.score(&x), x.len())
-                        .recognized
-                        .is_none()
-                };
-                teacher.present(&d.concept);
-                let o = l.observe(&x, &mut teacher).unwrap();
-                punished += o.punishments;
-                if l.memory.concepts.len() == 1 && is_new {
-                    // The session's first demo: nothing to guess, nothing to save.
-                } else if is_new {
-                    new_n += 1;
-                    new_rejected += usize::from(rejected);
-                    saved += if rejected { o.punishments } else { 0 };
-                } else {
-                    known_n += 1;
-                    known_rejected += usize::from(rejected);
-                }
-            }
+            let (train, test) = protocols::user_dependent_split(&group, k, s);
+            splits.push((
+                "user-dependent",
+                train.into_iter().cloned().collect(),
+                test.into_iter().cloned().collect(),
+                s ^ 0x5EED,
+            ));
+        }
+        for fold in 0..n_folds {
+            let (train, test) = folds::split(&demos, 5, fold, seed, order_seed(seed, fold, 0));
+            splits.push(("5-fold", train, test, order_seed(seed, fold, 0) ^ 0x5EED));
         }
     }
-    println!(
-        "user-dependent k = {k}, seeds {seeds:?}: {punished} punishments in all; new concepts' first demos \
-         {new_rejected} of {new_n} rejected, saving {saved} punishments; known concepts' demos \
-         {known_rejected} of {known_n} rejected (one question more each)"
-    );
+    for protocol in ["user-dependent", "5-fold"] {
+        let (mut n, mut tests, mut concepts) = (0, 0, 0);
+        let [mut plain_p, mut asked_p, mut said_new, mut said_known, mut plain_r, mut asked_r] =
+            [0; 6];
+        let mut same = 0;
+        for (_, train, test, seed) in splits.iter().filter(|s| s.0 == protocol) {
+            let train: Vec<&Demo> = train.iter().collect();
+            let test: Vec<&Demo> = test.iter().collect();
+            let (plain, pr, pm) = teach_counting(&train, &test, *seed, false);
+            let (asked, ar, am) = teach_counting(&train, &test, *seed, true);
+            n += 1;
+            tests += test.len();
+            concepts += pm.concepts.len();
+            plain_p += plain.punished;
+            asked_p += asked.punished;
+            said_new += asked.said_new;
+            said_known += asked.said_known;
+            plain_r += pr;
+            asked_r += ar;
+            same += usize::from(pm.models == am.models && pm.concepts == am.concepts);
+        }
+        if n == 0 {
+            continue;
+        }
+        let demos_taught: usize = splits
+            .iter()
+            .filter(|s| s.0 == protocol)
+            .map(|s| s.1.len())
+            .sum();
+        println!(
+            "{protocol} (k = {k}), seeds {seeds:?}, {n} splits, {demos_taught} demos taught, {concepts} concepts: \
+             punishments {plain_p} without rejection, {asked_p} with the question ({:.1} % saved); questions \
+             {} ({said_new} new, {said_known} known: {:.1} % of the demos); recall accuracy {:.2} % without, \
+             {:.2} % with; the same memory (models and concepts) in {same} of {n} splits",
+            100.0 * (plain_p - asked_p) as f64 / plain_p.max(1) as f64,
+            said_new + said_known,
+            100.0 * (said_new + said_known) as f64 / demos_taught as f64,
+            100.0 * plain_r as f64 / tests as f64,
+            100.0 * asked_r as f64 / tests as f64,
+        );
+        assert_eq!(
+            same, n,
+            "with the oracle the question changes only the dialogue"
+        );
+        assert!(asked_p <= plain_p);
+    }
 }

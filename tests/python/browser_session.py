@@ -11,7 +11,10 @@ otherwise, and types the `concept` as the name of a new concept (keys Y/N on eve
 buttons on odd ones). With --kill-at K it kills the server (SIGKILL) while demonstration K is being taught:
 when its first answer is No, once that answer is journaled (the next question has come), else with the
 first question still open, and then once more after the journaled No of the first later demonstration
-whose first answer is No (so that both an open question and a journaled judgment are resumed). After each
+whose first answer is No (so that both an open question and a journaled judgment are resumed); with
+--kill-after-answer K once the first answer of demonstration K is journaled, whatever it was. With
+--reject the server rejects (`web --reject`), and the page's "is it a new concept?" is answered as the
+oracle would: new when no concept of the memory file is named as the demonstration's concept. After each
 kill it starts the server again with --resume, reloads the page, checks that the page is asked about the
 same demonstration again, and goes on.
 
@@ -81,6 +84,8 @@ def start_server(args, resume):
         cmd += ["--record", args.record]
     if args.camera:
         cmd += ["--camera", args.camera, "--speed", str(args.speed)]
+    if args.reject:
+        cmd.append("--reject")
     if resume:
         cmd.append("--resume")
     with open(args.server_log, "ab") as log:
@@ -230,6 +235,17 @@ async def answer(page, demo, i, m, mistake=False):
         else:
             await page.page.click("#yes" if yes else "#no")
         return "yes" if yes else "no"
+    if m["type"] == "ask_new":
+        # New when no concept of the memory (its file holds the memory before this demonstration) is named
+        # as the demonstration's concept: what the oracle says.
+        saved = load_json(page.args.memory)
+        concepts = saved["memory"]["concepts"] if saved else []
+        new = all(c["name"] != demo["concept"] for c in concepts) != mistake
+        if i % 2 == 0:
+            await page.page.keyboard.press("y" if new else "n")
+        else:
+            await page.page.click("#yes" if new else "#no")
+        return "new" if new else "not new"
     if m["type"] == "ask_name":
         await page.page.fill("#name", "")
         await page.page.type("#name", demo["concept"] + (" by mistake" if mistake else ""))
@@ -292,7 +308,7 @@ async def mistake_undone(args, page, tab, server, i, demo):
     answers, learned, mistaken = [], None, True
     while learned is None:
         for m in await page.messages(f"demonstration {i} with a mistake, after {answers}"):
-            if m["type"] in ("guess", "ask_name"):
+            if m["type"] in ("guess", "ask_new", "ask_name"):
                 # After a mistaken No to the right concept, a new one gets a wrong name too.
                 a = await answer(page, demo, i, m, mistake=mistaken or m["type"] == "ask_name")
                 answers.append(a + (" (mistake)" if mistaken else ""))
@@ -330,7 +346,7 @@ async def recall_mode(args, page, tab, demos):
             for m in await page.messages(f"recall of {demo['id']}"):
                 if m["type"] == "recognised":
                     got = {"concept": demo["concept"], "recognised": m["name"], "performed": m["performed"]}
-                elif m["type"] in ("guess", "ask_name"):
+                elif m["type"] in ("guess", "ask_new", "ask_name"):
                     raise SessionFailed(f"in recall mode the page was asked to teach: {m}")
         out.append(got)
         await page.wait_for("the page ready in recall mode", "() => (window.marionetteMessages || [])"
@@ -352,7 +368,7 @@ async def teach_one(args, page, tab, server, i, demo, report, plan):
              "pen_up_to_question_ms": None, "guesses": [], "performances": [], "babbling": []}
     # At --kill-at: "armed" until the first question, "after" once a No to it is journaled (the next
     # question came), then the kill; "resumed" after it.
-    armed = 0 <= args.kill_at <= i and plan["arm"] is not None
+    armed = (0 <= args.kill_at <= i and plan["arm"] is not None) or i == args.kill_after_answer
     kill = "armed" if armed else None
     while "learned" not in entry:
         for m in await page.messages(f"demonstration {i} ({demo['concept']}) after {entry['answers']}"):
@@ -378,7 +394,9 @@ async def teach_one(args, page, tab, server, i, demo, report, plan):
                         entry["pen_up_to_last_early_ms"] = entry["last_early_at"] - ups[-1]
                 # What the page shows under the stroke: the last early guess, its margin, the settle.
                 entry["early_text"] = await tab.evaluate("document.getElementById('early').textContent")
-            elif m["type"] in ("guess", "ask_name"):
+            elif m["type"] in ("guess", "ask_new", "ask_name"):
+                if m["type"] == "ask_new":
+                    entry["asked_new"] = True
                 if m["type"] == "guess":
                     entry["guesses"].append({"name": m["name"], "performed": m["performed"]})
                 if kill == "resumed":
@@ -400,7 +418,7 @@ async def teach_one(args, page, tab, server, i, demo, report, plan):
                     await asyncio.sleep(0.4)  # the performance half drawn
                     await tab.screenshot(path=args.screenshot)
                 kill_now = kill == "after"
-                first_no = m["type"] == "guess" and m["name"] != demo["concept"]
+                first_no = (m["type"] == "guess" and m["name"] != demo["concept"]) or i == args.kill_after_answer
                 if kill == "armed" and not first_no:
                     if plan["arm"] == "open":
                         kill_now = True  # a Yes or a name would end the demonstration: kill before it
@@ -453,6 +471,10 @@ def main():
     a.add_argument("--report-every", type=int, default=4)
     a.add_argument("--odd-rate", action="store_true")
     a.add_argument("--kill-at", type=int, default=-1)
+    a.add_argument("--kill-after-answer", type=int, default=-1,
+                   help="kill the server once the first answer of demonstration K is journaled (the next "
+                        "question came), and resume")
+    a.add_argument("--reject", action="store_true", help="marionette web --reject")
     a.add_argument("--screenshot")
     a.add_argument("--screenshot-at", type=int, default=-1)
     a.add_argument("--undo-at", type=int, default=-1,

@@ -394,6 +394,128 @@ fn the_page_shows_babbling_and_the_hand_as_the_camera_sees_it() {
     );
 }
 
+/// `marionette web --reject`: a brace, a tick, a circle and each again (a lone brace exemplar explains no
+/// tick, and neither explains a circle; a lone circle exemplar would explain either). The device rejects
+/// the tick and the circle, and the page asks "is it a new concept?" first: the tick's question is left open by a kill
+/// and asked again after --resume; the circle is first answered "not new" by mistake and undone, then
+/// answered "new" and the server killed before the name: the resumed page asks the name, not the question
+/// again (the journaled answer is replayed). Each new concept after the question costs no punishment; the
+/// settle figure follows the device's own "none of the concepts"; and `teach --reject` of the recording
+/// makes the page's memory.
+#[test]
+fn the_page_asks_whether_a_drawing_the_robot_rejects_is_a_new_concept() {
+    require_browser();
+    let started = Instant::now();
+    let sim = start_owned(&[] as &[&str]);
+    let dir = tempfile::tempdir().unwrap();
+    let all = jsonl::load(&relational()).unwrap();
+    let of = |c: &str, k: usize| {
+        all.iter()
+            .filter(|d| d.concept == c)
+            .nth(k)
+            .unwrap()
+            .clone()
+    };
+    let demos: Vec<Demo> = (0..2)
+        .flat_map(|k| ["brace", "tick", "circle"].map(|c| of(c, k)))
+        .collect();
+    let shown_path = dir.path().join("shown.jsonl");
+    jsonl::save(&shown_path, &demos).unwrap();
+    let (memory, record, report, log) = (
+        dir.path().join("web.json"),
+        dir.path().join("web.jsonl"),
+        dir.path().join("report.json"),
+        dir.path().join("server.log"),
+    );
+    let report = drive(&sim, &memory, &shown_path, &report, &log, |driver| {
+        driver
+            .arg("--record")
+            .arg(&record)
+            .args(["--reject", "--seed", &SEED.to_string()])
+            .args([
+                "--kill-at",
+                "1",
+                "--undo-at",
+                "2",
+                "--kill-after-answer",
+                "2",
+            ])
+            .args(["--wait-s", "60"]);
+    });
+    let entries = report["demos"].as_array().unwrap();
+    assert_eq!(entries.len(), demos.len());
+    // The tick: asked, killed with the question open, asked again, new, no guess punished.
+    let (tick, circle) = (&entries[1], &entries[2]);
+    assert_eq!(tick["asked_new"], true, "{tick}");
+    assert_eq!(tick["resumed_question"], "ask_new", "{tick}");
+    assert_eq!(
+        tick["answers"],
+        serde_json::json!(["new", "name"]),
+        "{tick}"
+    );
+    // The mistaken "not new" for the circle was undone: the memory file is exactly what it was.
+    let undo = &report["undo"];
+    assert_eq!(undo["answers"][0], "not new (mistake)", "{undo}");
+    assert_eq!(undo["changed_by_mistake"], true, "{undo}");
+    assert_eq!(undo["restored"], true, "{undo}");
+    // Then "new", the kill before the name; the resumed session replays the answer and asks the name.
+    assert_eq!(
+        circle["killed_after"],
+        serde_json::json!(["new"]),
+        "{circle}"
+    );
+    assert_eq!(circle["resumed_question"], "ask_name", "{circle}");
+    assert_eq!(circle["learned"], "circle", "{circle}");
+    for e in [tick, circle] {
+        assert!(e["guesses"].as_array().unwrap().is_empty(), "{e}");
+        // The device's early guesses ended on "none of the concepts", and the settle figure is that
+        // answer's (not 1, as when it was measured against the nearest concept).
+        let early = e["early"].as_array().unwrap();
+        assert_eq!(early.last().unwrap()[1], "", "{e}");
+        assert!(e["settled"].as_f64().is_some_and(|s| s < 1.0), "{e}");
+    }
+    // A taught concept's later drawings are guessed and rewarded.
+    for e in &entries[3..] {
+        assert_eq!(e["answers"][0], "yes", "{e}");
+    }
+
+    // `teach --reject` of the recording makes the page's memory.
+    let replayed = dir.path().join("teach.json");
+    ok(
+        sim.marionette()
+            .args([
+                "teach",
+                "--teacher",
+                "oracle",
+                "--timeout-ms",
+                "2000",
+                "--reject",
+            ])
+            .arg("--port")
+            .arg(sim.serial())
+            .arg("--data")
+            .arg(&record)
+            .arg("--memory")
+            .arg(&replayed)
+            .args(["--seed", &SEED.to_string()])
+            .output()
+            .unwrap(),
+        "teach --reject of the recording",
+    );
+    let load = |p: &Path| -> serde_json::Value {
+        serde_json::from_str(&std::fs::read_to_string(p).unwrap()).unwrap()
+    };
+    assert_eq!(load(&memory), load(&replayed), "the memories differ");
+    eprintln!(
+        "browser session with rejection: {} demonstrations in {:.0} s; settled at {} and {} for the rejected \
+         tick and circle",
+        demos.len(),
+        started.elapsed().as_secs_f64(),
+        tick["settled"],
+        circle["settled"]
+    );
+}
+
 /// Seconds of the camera's clock the first performance's frames span.
 fn span(e: &serde_json::Value) -> f64 {
     let f = e["performances"][0]["frames"].as_array().unwrap();

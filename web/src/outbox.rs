@@ -53,7 +53,9 @@ impl Outbox {
                     p.question = None;
                     p.state = Some(m.clone());
                 }
-                ToPage::Guess { .. } | ToPage::AskName { .. } => p.question = Some(m.clone()),
+                ToPage::Guess { .. } | ToPage::AskNew { .. } | ToPage::AskName { .. } => {
+                    p.question = Some(m.clone())
+                }
                 ToPage::Failed { .. } => p.failed = Some(m.clone()),
                 _ => {}
             }
