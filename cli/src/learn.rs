@@ -1,11 +1,13 @@
 //! The learner's and perception's arguments, shared by `eval` and `teach`, checked into their configs.
 
+use std::path::Path;
+
 use anyhow::Result;
 use clap::{Args, ValueEnum};
 
 use marionette_host::data::FeatureConfig;
 use marionette_host::hmm::{HmmConfig, Init, Topology};
-use marionette_host::learner::{ExemplarHmm, LearnerConfig, LlMin, Rules};
+use marionette_host::learner::{ExemplarHmm, LearnerConfig, LlMin, Memory, Rules};
 
 #[derive(Clone, Copy, ValueEnum)]
 enum TopologyArg {
@@ -82,20 +84,84 @@ pub struct LearnArgs {
     /// Generated sequences per Kulic distance.
     #[arg(long, default_value_t = 5)]
     distance_samples: usize,
-    /// Resample demonstrations to this frame rate (Hz) before taking displacements.
+    #[command(flatten)]
+    pub perception: PerceptionArgs,
+}
+
+/// How strokes become frames. A memory records the perception it was taught with and keeps it: these
+/// options set a new memory's and, given for an existing memory, must be what it records.
+#[derive(Args, Clone, Debug)]
+pub struct PerceptionArgs {
+    /// Resample demonstrations to this frame rate (Hz) before taking displacements (0: the recorded
+    /// points); default: the recorded points.
     #[arg(long)]
     resample_hz: Option<f64>,
-    /// Normalise each gesture's bounding-box diagonal to this size before taking displacements.
+    /// Scale each gesture's bounding-box diagonal to this size before taking displacements (0: keep
+    /// pixels); default: the rules' perception (pixels with --rules paper).
     #[arg(long)]
     scale_to: Option<f64>,
 }
 
+impl PerceptionArgs {
+    /// `base` with what these options set, checked.
+    pub fn apply(&self, base: &FeatureConfig) -> Result<FeatureConfig> {
+        let given = |v: Option<f64>, name: &str| -> Result<Option<Option<f64>>> {
+            match v {
+                None => Ok(None),
+                Some(0.0) => Ok(Some(None)),
+                Some(v) if v > 0.0 && v.is_finite() => Ok(Some(Some(v))),
+                Some(v) => anyhow::bail!("--{name} must be positive (or 0 for none), got {v}"),
+            }
+        };
+        let mut f = base.clone();
+        if let Some(hz) = given(self.resample_hz, "resample-hz")? {
+            f.resample_hz = hz;
+        }
+        if let Some(s) = given(self.scale_to, "scale-to")? {
+            f.scale_to = s;
+        }
+        Ok(f)
+    }
+
+    /// The perception of `memory` (read from `path`): its own, which these options may only confirm.
+    pub fn of_memory(&self, memory: &Memory, path: &Path) -> Result<FeatureConfig> {
+        let asked = self.apply(&memory.features)?;
+        anyhow::ensure!(
+            asked == memory.features,
+            "{}: the memory was taught with the perception \"{}\"; --resample-hz/--scale-to ask for \"{}\" \
+             (a memory keeps its perception: leave the options out, or teach a new memory)",
+            path.display(),
+            memory.features.describe(),
+            asked.describe()
+        );
+        Ok(asked)
+    }
+}
+
+/// The memory at `path` with its own perception (options that disagree are an error), or a new one with
+/// `config`, the perception the options and the rules give, and `seed` when the file does not exist.
+pub fn open_memory(
+    path: &Path,
+    config: &LearnerConfig,
+    perception: &PerceptionArgs,
+    seed: u64,
+) -> Result<Memory> {
+    if path.exists() {
+        let memory = Memory::load(path)?;
+        perception.of_memory(&memory, path)?;
+        Ok(memory)
+    } else {
+        let features = perception.apply(&config.default_features())?;
+        Ok(Memory::with_features(config.clone(), features, seed))
+    }
+}
+
 impl LearnArgs {
+    /// The learner's config and a new memory's perception (the options', else the rules' default).
     pub fn configs(&self) -> Result<(LearnerConfig, FeatureConfig)> {
         anyhow::ensure!(self.states >= 1, "--states must be at least 1");
         anyhow::ensure!(self.num_th >= 1, "--num-th must be at least 1");
         anyhow::ensure!(self.k_cutoff.is_finite(), "--k-cutoff must be finite");
-        let features = features(self.resample_hz, self.scale_to)?;
         let hmm = HmmConfig {
             n_states: self.states,
             topology: match self.topology {
@@ -157,27 +223,78 @@ impl LearnArgs {
             distance_samples: self.distance_samples,
             min_exemplars_per_cluster: base.min_exemplars_per_cluster,
         };
+        let features = self.perception.apply(&learner.default_features())?;
         Ok((learner, features))
     }
 }
 
-/// Perception's config from `--resample-hz` and `--scale-to`, checked.
-pub fn features(resample_hz: Option<f64>, scale_to: Option<f64>) -> Result<FeatureConfig> {
-    if let Some(hz) = resample_hz {
-        anyhow::ensure!(
-            hz > 0.0 && hz.is_finite(),
-            "--resample-hz must be positive, got {hz}"
-        );
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn args(resample_hz: Option<f64>, scale_to: Option<f64>) -> PerceptionArgs {
+        PerceptionArgs {
+            resample_hz,
+            scale_to,
+        }
     }
-    if let Some(s) = scale_to {
-        anyhow::ensure!(
-            s > 0.0 && s.is_finite(),
-            "--scale-to must be positive, got {s}"
+
+    #[test]
+    fn options_set_a_new_memorys_perception_and_zero_means_none() {
+        let scaled = FeatureConfig {
+            scale_to: Some(100.0),
+            ..FeatureConfig::paper()
+        };
+        assert_eq!(args(None, None).apply(&scaled).unwrap(), scaled);
+        assert_eq!(
+            args(None, Some(0.0)).apply(&scaled).unwrap(),
+            FeatureConfig::paper()
         );
+        let f = args(Some(60.0), Some(50.0))
+            .apply(&FeatureConfig::paper())
+            .unwrap();
+        assert_eq!((f.resample_hz, f.scale_to), (Some(60.0), Some(50.0)));
+        for bad in [-1.0, f64::NAN, f64::INFINITY] {
+            let e = args(None, Some(bad))
+                .apply(&scaled)
+                .unwrap_err()
+                .to_string();
+            assert!(e.contains("--scale-to must be positive"), "{e}");
+        }
     }
-    Ok(FeatureConfig {
-        resample_hz,
-        scale_to,
-        ..FeatureConfig::default()
-    })
+
+    #[test]
+    fn an_existing_memory_keeps_its_perception_and_options_that_disagree_are_an_error() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("memory.json");
+        let config = LearnerConfig::default();
+        // A new memory: the options' perception, recorded.
+        let m = open_memory(&path, &config, &args(None, Some(50.0)), 1).unwrap();
+        assert_eq!(m.features.scale_to, Some(50.0));
+        m.save(&path).unwrap();
+        // The same memory again: its own perception, with or without options that say the same.
+        for same in [
+            args(None, None),
+            args(None, Some(50.0)),
+            args(Some(0.0), None),
+        ] {
+            let again = open_memory(&path, &config, &same, 1).unwrap();
+            assert_eq!(again.features, m.features);
+        }
+        for other in [
+            args(None, Some(100.0)),
+            args(None, Some(0.0)),
+            args(Some(60.0), None),
+        ] {
+            let e = open_memory(&path, &config, &other, 1)
+                .unwrap_err()
+                .to_string();
+            assert!(
+                e.contains("memory.json")
+                    && e.contains("scaled to 50")
+                    && e.contains("keeps its perception"),
+                "{e}"
+            );
+        }
+    }
 }

@@ -77,12 +77,11 @@ struct TeachCmd {
 struct RecallCmd {
     #[command(flatten)]
     recall: session::RecallArgs,
-    /// Resample demonstrations to this frame rate (Hz), as they were taught.
-    #[arg(long)]
-    resample_hz: Option<f64>,
-    /// Normalise each gesture's size, as they were taught.
-    #[arg(long)]
-    scale_to: Option<f64>,
+    /// The perception of the memory the device was taught: --memory FILE's own; without --memory, the
+    /// default rules' unless these say otherwise (a memory taught with --rules paper: give --memory, or
+    /// --scale-to 0).
+    #[command(flatten)]
+    perception: learn::PerceptionArgs,
 }
 
 fn main() -> ExitCode {
@@ -109,13 +108,10 @@ fn run(cli: Cli) -> Result<()> {
         Command::Push(a) => session::run_push(&a),
         Command::Stop(a) => session::run_stop(&a),
         Command::Teach(a) => {
-            let (learner, features) = a.learn.configs()?;
-            session::run_teach(&a.session, &learner, &features)
+            let (learner, _) = a.learn.configs()?;
+            session::run_teach(&a.session, &learner, &a.learn.perception)
         }
-        Command::Recall(a) => {
-            let features = learn::features(a.resample_hz, a.scale_to)?;
-            session::run_recall(&a.recall, &features)
-        }
+        Command::Recall(a) => session::run_recall(&a.recall, &a.perception),
         Command::Demo(a) => demo::run_demo(&a),
         Command::Babble(a) => motor::run_babble(&a),
         Command::Perform(a) => motor::run_perform(&a),

@@ -198,7 +198,7 @@ pub fn run_perform(a: &PerformArgs) -> Result<()> {
     let p = perform(&mut body, &program, &hmm)?;
     let learner = Learner { memory };
     let recognized = learner
-        .recall(&perceive(&p.performed))
+        .recall(&perceive(&p.performed, &learner.memory.features))
         .and_then(|r| learner.memory.concept(r.concept))
         .map(|c| c.name.clone());
     fsutil::write_atomic(

@@ -6,12 +6,12 @@ use anyhow::{Context, Result};
 use clap::{Args, ValueEnum};
 
 use crate::bar::Bar;
-use marionette_host::data::{self, FeatureConfig};
+use crate::learn::{open_memory, PerceptionArgs};
+use marionette_host::data;
 use marionette_host::learner::reject::RejectConfig;
 use marionette_host::learner::{LearnerConfig, Memory, OracleTeacher};
 use marionette_host::teach::{
-    open_memory, recall_with, teach, DeviceRobot, HostRejection, Start, TeachConfig,
-    TerminalTeacher,
+    recall_with, teach, DeviceRobot, HostRejection, Start, TeachConfig, TerminalTeacher,
 };
 use marionette_link::{self as link, AnyTransport, Client, ClientConfig};
 use marionette_protocol::message::{
@@ -237,7 +237,7 @@ pub struct TeachArgs {
 }
 
 /// Runs a teach session against the device.
-pub fn run_teach(a: &TeachArgs, config: &LearnerConfig, features: &FeatureConfig) -> Result<()> {
+pub fn run_teach(a: &TeachArgs, config: &LearnerConfig, perception: &PerceptionArgs) -> Result<()> {
     // The memory and its journal are updated in place: never the data, never through a symbolic link,
     // never a device node.
     let mut outputs = marionette_host::fsutil::Outputs::new("teach", false);
@@ -245,8 +245,8 @@ pub fn run_teach(a: &TeachArgs, config: &LearnerConfig, features: &FeatureConfig
     outputs.claim_in_place(&a.memory)?;
     outputs.claim_in_place(&marionette_host::teach::Journal::path_for(&a.memory))?;
     let demos = data::load(&a.data)?;
-    features.check(&a.data, &demos)?;
-    let mut memory = open_memory(&a.memory, config, a.seed)?;
+    let mut memory = open_memory(&a.memory, config, perception, a.seed)?;
+    memory.features.check(&a.data, &demos)?;
     if a.reject {
         memory.reject.get_or_insert_with(RejectConfig::default);
     }
@@ -265,7 +265,6 @@ pub fn run_teach(a: &TeachArgs, config: &LearnerConfig, features: &FeatureConfig
     let progress = Bar::demos();
     let cfg = TeachConfig {
         data_name: a.data.display().to_string(),
-        features: features.clone(),
         memory_path: a.memory.clone(),
         start: if a.resume {
             Start::Resume
@@ -338,8 +337,13 @@ pub struct RecallArgs {
 }
 
 /// Runs `recall`.
-pub fn run_recall(a: &RecallArgs, features: &FeatureConfig) -> Result<()> {
+pub fn run_recall(a: &RecallArgs, perception: &PerceptionArgs) -> Result<()> {
     let demos = data::load(&a.data)?;
+    let memory = a.memory.as_deref().map(Memory::load).transpose()?;
+    let features = match (&memory, &a.memory) {
+        (Some(m), Some(path)) => perception.of_memory(m, path)?,
+        _ => perception.apply(&LearnerConfig::default().default_features())?,
+    };
     features.check(&a.data, &demos)?;
     let mut c = a.link.connect()?;
     if c.table_status(TableKind::Models)?.active.is_none() {
@@ -348,13 +352,12 @@ pub fn run_recall(a: &RecallArgs, features: &FeatureConfig) -> Result<()> {
             c.describe()
         );
     }
-    let memory = a.memory.as_deref().map(Memory::load).transpose()?;
     let rejection = match (&memory, a.reject) {
         (Some(m), true) => Some(HostRejection::calibrate(m, m.reject.unwrap_or_default())),
         _ => None,
     };
     let progress = Bar::demos();
-    let report = recall_with(&mut c, &demos, features, rejection.as_ref(), &progress)?;
+    let report = recall_with(&mut c, &demos, &features, rejection.as_ref(), &progress)?;
     drop(progress);
     if a.json {
         println!("{}", serde_json::to_string(&report)?);

@@ -6,9 +6,9 @@ use std::path::PathBuf;
 use anyhow::Result;
 use clap::Args;
 
-use crate::learn::LearnArgs;
+use crate::learn::{open_memory, LearnArgs};
 use crate::session::LinkArgs;
-use marionette_host::teach::{open_memory, DeviceRobot, Recording, Start, TeachConfig, LIVE};
+use marionette_host::teach::{DeviceRobot, Recording, Start, TeachConfig, LIVE};
 use marionette_web::{Outbox, PageWatch, WebConfig, WorkerConfig, DEFAULT_ADDR};
 
 /// `marionette web`.
@@ -67,7 +67,7 @@ pub fn run_web(a: &WebArgs) -> Result<()> {
         "--speed {} must be from 1 to 64 (hil-sim's range)",
         a.speed
     );
-    let (learner, features) = a.learn.configs()?;
+    let (learner, _) = a.learn.configs()?;
     // The memory, its journal and the recording are updated in place: never one another, never through
     // a symbolic link, never a device node.
     let mut outputs = marionette_host::fsutil::Outputs::new("web", false);
@@ -76,7 +76,7 @@ pub fn run_web(a: &WebArgs) -> Result<()> {
     if let Some(r) = &a.record {
         outputs.claim_in_place(r)?;
     }
-    let mut memory = open_memory(&a.memory, &learner, a.seed)?;
+    let mut memory = open_memory(&a.memory, &learner, &a.learn.perception, a.seed)?;
     if a.reject {
         memory
             .reject
@@ -107,7 +107,6 @@ pub fn run_web(a: &WebArgs) -> Result<()> {
     };
     let teach = TeachConfig {
         data_name: LIVE.to_string(),
-        features,
         memory_path: a.memory.clone(),
         start: if a.resume {
             Start::Resume

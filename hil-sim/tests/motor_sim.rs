@@ -160,7 +160,8 @@ fn figures_on_the_relational_set() {
         let hmm = concept_hmm(&learner.memory, concept.id).unwrap();
         let target = target_path(hmm);
         let raw = learner.recall(&displacements(&target)).map(|r| r.concept);
-        let smoothed = learner.recall(&perceive(&target)).map(|r| r.concept);
+        let feats = &learner.memory.features;
+        let smoothed = learner.recall(&perceive(&target, feats)).map(|r| r.concept);
         println!(
             "{:>10}: target {} frames, recognised as {} (raw), {} (perceived)",
             concept.name,
@@ -200,7 +201,9 @@ fn figures_on_the_relational_set() {
             let mut guesses = Vec::new();
             for _ in 0..5 {
                 let p = perform(&mut body, &program, &hmm).unwrap();
-                let guess = learner.recall(&perceive(&p.performed)).map(|r| r.concept);
+                let guess = learner
+                    .recall(&perceive(&p.performed, &learner.memory.features))
+                    .map(|r| r.concept);
                 recognised += usize::from(guess == Some(concept.id));
                 total += 1;
                 errors.push(p.rms_error_fraction);
@@ -305,7 +308,9 @@ fn run_mode(learner: &Learner, mode: BodyMode, seed: u64) -> ModeFigures {
         let mut worst = 0.0f64;
         for _ in 0..5 {
             let p = perform(&mut body, &program, &hmm).unwrap();
-            let guess = learner.recall(&perceive(&p.performed)).map(|r| r.concept);
+            let guess = learner
+                .recall(&perceive(&p.performed, &learner.memory.features))
+                .map(|r| r.concept);
             figures.recognised += usize::from(guess == Some(concept.id));
             figures.total += 1;
             worst = worst.max(p.rms_error_fraction);

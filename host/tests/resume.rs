@@ -9,7 +9,7 @@
 
 use std::path::Path;
 
-use marionette_host::data::{self, Demo, FeatureConfig};
+use marionette_host::data::{self, Demo};
 use marionette_host::hmm::{HmmConfig, Sequence};
 use marionette_host::learner::{ConceptId, LearnerConfig, Memory, ModelId, OracleTeacher};
 use marionette_host::progress::Quiet;
@@ -83,7 +83,6 @@ fn session(dir: &Path, demos: &[Demo], resume: bool) -> HostRobot {
     let mut robot = HostRobot::default();
     let cfg = TeachConfig {
         data_name: "d.jsonl".into(),
-        features: FeatureConfig::default(),
         memory_path: path,
         start: if resume { Start::Resume } else { Start::Fresh },
         verbose: false,

@@ -5,7 +5,7 @@
 //! `best_name`) and every early `Guess` while the demo streams — under the memory's own rule (all models,
 //! prototypes and exemplars alike), which travels to the device in the model table.
 
-use marionette_host::data::{self, jsonl, Demo, FeatureConfig};
+use marionette_host::data::{self, jsonl, Demo};
 use marionette_host::eval::protocols;
 use marionette_host::hmm::Sequence;
 use marionette_host::learner::{Learner, Memory, ModelKind, Rules};
@@ -99,7 +99,8 @@ fn device_and_host_recall_agree_on_every_test_demo_at_k_9() {
     let r = recall_json_of(c);
     let recognised = r["recognised"].as_array().unwrap();
     assert_eq!(recognised.len(), test.len());
-    let feats = FeatureConfig::default();
+    // The memory's own perception (the frames it was taught with).
+    let feats = mem.features.clone();
     let mut rules_differ = 0;
     let mut ties = 0;
     for (d, got) in test.iter().zip(recognised) {

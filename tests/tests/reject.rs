@@ -4,7 +4,7 @@
 //! the same memory does, and names most of the taught ones. `marionette recall` reports the device's own
 //! answers; `recall --reject --memory` decides on the device's scores and checks that the device agrees.
 
-use marionette_host::data::{self, jsonl, FeatureConfig};
+use marionette_host::data::{self, jsonl};
 use marionette_host::hmm::Sequence;
 use marionette_host::learner::reject::{self, Thresholds};
 use marionette_host::learner::{Learner, Memory};
@@ -86,7 +86,8 @@ fn a_device_taught_with_reject_answers_unknown_for_a_concept_never_taught_as_the
     assert_eq!(own["recognised"], checked["recognised"]);
     assert_eq!(own["rejected"], checked["rejected"]);
 
-    let feats = FeatureConfig::default();
+    // The memory's own perception (the frames it was taught with).
+    let feats = mem.features.clone();
     let test_demos = data::load(&test).unwrap();
     let (own_d, checked_d) = (
         own["decisions"].as_array().unwrap(),
@@ -289,7 +290,7 @@ fn teach_with_reject_asks_if_a_rejected_demo_is_new_and_a_resume_replays_the_ans
         memory: before.clone(),
     };
     let th = Thresholds::of_memory(&before);
-    let feats = FeatureConfig::default();
+    let feats = before.features.clone();
     let circle = all
         .iter()
         .filter(|d| d.concept == unseen)

@@ -5,7 +5,7 @@ use std::path::Path;
 use std::process::Stdio;
 use std::time::{Duration, Instant};
 
-use marionette_host::data::{self, FeatureConfig};
+use marionette_host::data;
 use marionette_host::eval::{self, EvalConfig};
 use marionette_host::learner::{Learner, LearnerConfig, Memory};
 use marionette_tests::{
@@ -45,7 +45,8 @@ fn teach_and_recall(can: bool) {
     let learner = Learner {
         memory: Memory::load(&memory).unwrap(),
     };
-    let feats = FeatureConfig::default();
+    // The memory's own perception (the frames it was taught with).
+    let feats = learner.memory.features.clone();
     let recognised = r["recognised"].as_array().unwrap();
     let mut same = 0;
     for (d, rec) in test_demos.iter().zip(recognised) {

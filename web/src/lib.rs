@@ -208,7 +208,6 @@ fn with_causes(e: &dyn std::error::Error) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use marionette_host::data::FeatureConfig;
     use marionette_host::hmm::Sequence;
     use marionette_host::learner::{ConceptId, LearnerConfig, ModelId};
     use marionette_host::tables::TableBuildError;
@@ -238,7 +237,6 @@ mod tests {
         let dir = tempfile::tempdir().unwrap();
         let teach = TeachConfig {
             data_name: marionette_host::teach::LIVE.into(),
-            features: FeatureConfig::default(),
             memory_path: dir.path().join("m.json"),
             start: Start::Fresh,
             verbose: false,

@@ -123,6 +123,9 @@ impl Worker<'_, '_> {
             .session
             .robot()
             .stream_begin(2, self.cfg.report_every)?;
+        // The memory's perception of the stroke so far (a size-normalised memory: by its box so far).
+        let mut live = self.session.features().live();
+        let mut pushed = 0;
         let mut streamed: Vec<[f64; 2]> = Vec::new();
         let mut early: Vec<(u32, Option<ConceptId>)> = Vec::new();
         let mut failed: Option<StrokeError> = None;
@@ -158,6 +161,8 @@ impl Worker<'_, '_> {
                             .robot()
                             .stream_begin(2, self.cfg.report_every)?;
                     }
+                    live = self.session.features().live();
+                    pushed = 0;
                     streamed.clear();
                     early.clear();
                     false
@@ -166,9 +171,12 @@ impl Worker<'_, '_> {
             };
             if streaming && failed.is_none() {
                 let pts = r.points();
-                while streamed.len() + 1 < pts.len() {
-                    let (a, b) = (pts[streamed.len()], pts[streamed.len() + 1]);
-                    let f = [b[0] - a[0], b[1] - a[1]];
+                while pushed < pts.len() {
+                    let p = pts[pushed];
+                    pushed += 1;
+                    let Some(f) = live.push([p[0], p[1]]) else {
+                        continue;
+                    };
                     streamed.push(f);
                     if let Some(g) = self.session.robot().stream_frame(&f)? {
                         early.push((g.frames, g.concept));
@@ -191,8 +199,9 @@ impl Worker<'_, '_> {
         }
         let points = r.points().to_vec();
         let demo = self.demo_of(&points);
-        // The streamed scores hold when the session's features are the streamed frames (they are unless
-        // --resample-hz or --scale-to change them again); else the session scores the stroke itself.
+        // The streamed scores hold when the memory's features of the whole stroke are the streamed frames
+        // (they are unless its perception resamples or normalises the size, which needs the whole
+        // stroke); else the session scores the stroke itself.
         let x = self.session.features().extract(&demo);
         let same = x.len() == streamed.len()
             && x.frames()

@@ -7,7 +7,9 @@ use super::Demo;
 use crate::hmm::Sequence;
 pub use marionette_demo::bounds;
 
-/// How positions become feature frames.
+/// How positions become feature frames: a memory records the one it was taught with
+/// ([`crate::learner::Memory::features`]), and everything that turns strokes into frames for that memory
+/// uses it.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct FeatureConfig {
     /// Resample positions to this many frames per second (linear interpolation in time); `None` keeps the
@@ -20,28 +22,40 @@ pub struct FeatureConfig {
 }
 
 impl Default for FeatureConfig {
+    /// The perception of a new memory taught with the measured rules (host/README.md).
     fn default() -> Self {
+        FeatureConfig::paper()
+    }
+}
+
+impl FeatureConfig {
+    /// The paper's perception: displacements of the recorded positions, in pixels. Memory files written
+    /// before the perception was recorded were taught with it.
+    pub fn paper() -> Self {
         FeatureConfig {
             resample_hz: None,
             scale_to: None,
             untimed_hz: 30.0,
         }
     }
-}
 
-impl FeatureConfig {
+    /// A short description for messages: "pixels, recorded points", "scaled to 100, 60 Hz".
+    pub fn describe(&self) -> String {
+        let size = match self.scale_to {
+            Some(s) => format!("scaled to {s}"),
+            None => "pixels".into(),
+        };
+        let rate = match self.resample_hz {
+            Some(hz) => format!("{hz} Hz"),
+            None => "recorded points".into(),
+        };
+        format!("{size}, {rate}")
+    }
+
     /// The (optionally scaled and resampled) positions of a demo.
     pub fn positions(&self, demo: &Demo) -> Vec<[f64; 2]> {
         let mut pts: Vec<[f64; 2]> = demo.points.iter().map(|p| [p.x, p.y]).collect();
-        if let Some(target) = self.scale_to {
-            let (lo, hi) = bounds(&pts);
-            let diag = ((hi[0] - lo[0]).powi(2) + (hi[1] - lo[1]).powi(2)).sqrt();
-            if diag > 0.0 {
-                let k = target / diag;
-                pts.iter_mut()
-                    .for_each(|p| *p = [(p[0] - lo[0]) * k, (p[1] - lo[1]) * k]);
-            }
-        }
+        self.scale(&mut pts);
         if let Some(hz) = self.resample_hz {
             let times: Vec<f64> = demo
                 .points
@@ -107,6 +121,73 @@ impl FeatureConfig {
     /// Displacement per frame: `T − 1` frames of `(dx, dy)` for `T` positions.
     pub fn extract(&self, demo: &Demo) -> Sequence {
         displacements(&self.positions(demo))
+    }
+
+    /// Scales a whole path (when `scale_to` is set) so that its bounding-box diagonal is `scale_to`.
+    pub fn scale(&self, pts: &mut [[f64; 2]]) {
+        if let Some(target) = self.scale_to {
+            let (lo, hi) = bounds(pts);
+            let diag = diagonal(lo, hi);
+            if diag > 0.0 {
+                let k = target / diag;
+                pts.iter_mut()
+                    .for_each(|p| *p = [(p[0] - lo[0]) * k, (p[1] - lo[1]) * k]);
+            }
+        }
+    }
+
+    /// What the learner perceives of a path already at its frame rate (a performance brought back into
+    /// the demonstrations' frame): its displacements after this perception's scaling, never resampled.
+    pub fn perceive_path(&self, path: &[[f64; 2]]) -> Sequence {
+        let mut pts = path.to_vec();
+        self.scale(&mut pts);
+        displacements(&pts)
+    }
+
+    /// Frames of a stroke that is still being drawn (see [`LiveFrames`]).
+    pub fn live(&self) -> LiveFrames {
+        LiveFrames {
+            scale_to: self.scale_to,
+            lo: [f64::INFINITY; 2],
+            hi: [f64::NEG_INFINITY; 2],
+            last: None,
+        }
+    }
+}
+
+fn diagonal(lo: [f64; 2], hi: [f64; 2]) -> f64 {
+    ((hi[0] - lo[0]).powi(2) + (hi[1] - lo[1]).powi(2)).sqrt()
+}
+
+/// The frames of a stroke as its points arrive, for the device's early guesses while it is drawn.
+///
+/// Size normalisation needs the whole stroke, which a live stroke does not have yet: each frame is scaled
+/// by the bounding box of the points so far (a frame once sent to the device cannot be rescaled). The
+/// frames therefore equal [`FeatureConfig::extract`]'s only without scaling; with it, the stroke's
+/// ranking is made again from the whole stroke at pen-up, and only the early guesses see these.
+/// Resampling is the caller's (the points are taken as frames).
+#[derive(Clone, Debug)]
+pub struct LiveFrames {
+    scale_to: Option<f64>,
+    lo: [f64; 2],
+    hi: [f64; 2],
+    last: Option<[f64; 2]>,
+}
+
+impl LiveFrames {
+    /// The next point; the frame from the previous one (none for the first point).
+    pub fn push(&mut self, p: [f64; 2]) -> Option<[f64; 2]> {
+        for i in 0..2 {
+            self.lo[i] = self.lo[i].min(p[i]);
+            self.hi[i] = self.hi[i].max(p[i]);
+        }
+        let prev = self.last.replace(p)?;
+        let d = [p[0] - prev[0], p[1] - prev[1]];
+        let diag = diagonal(self.lo, self.hi);
+        Some(match self.scale_to {
+            Some(target) if diag > 0.0 => [d[0] * target / diag, d[1] * target / diag],
+            _ => d,
+        })
     }
 }
 
@@ -187,7 +268,7 @@ mod tests {
     fn displacement_per_frame_is_translation_invariant() {
         let a = demo(&[[0.0, 0.0, 0.0], [2.0, 1.0, 10.0], [5.0, 1.0, 20.0]]);
         let b = demo(&[[100.0, 50.0, 0.0], [102.0, 51.0, 10.0], [105.0, 51.0, 20.0]]);
-        let f = FeatureConfig::default();
+        let f = FeatureConfig::paper();
         assert_eq!(f.extract(&a), f.extract(&b));
         assert_eq!(f.extract(&a).as_slice(), &[2.0, 1.0, 3.0, 0.0]);
     }
@@ -197,7 +278,7 @@ mod tests {
         let a = demo(&[[0.0, 0.0, 0.0], [10.0, 0.0, 100.0], [10.0, 10.0, 150.0]]);
         let f = FeatureConfig {
             resample_hz: Some(20.0),
-            ..FeatureConfig::default()
+            ..FeatureConfig::paper()
         };
         assert_eq!(
             f.positions(&a),
@@ -206,11 +287,61 @@ mod tests {
     }
 
     #[test]
+    fn live_frames_are_the_features_without_scaling_and_scaled_by_the_box_so_far_with_it() {
+        let a = demo(&[
+            [0.0, 0.0, 0.0],
+            [3.0, 4.0, 10.0],
+            [3.0, 10.0, 20.0],
+            [0.0, 8.0, 30.0],
+        ]);
+        let pts: Vec<[f64; 2]> = a.points.iter().map(|p| [p.x, p.y]).collect();
+        let live = |f: &FeatureConfig| -> Vec<f64> {
+            let mut l = f.live();
+            pts.iter().filter_map(|&p| l.push(p)).flatten().collect()
+        };
+        let paper = FeatureConfig::paper();
+        assert_eq!(live(&paper), paper.extract(&a).as_slice());
+        let scaled = FeatureConfig {
+            scale_to: Some(100.0),
+            ..FeatureConfig::paper()
+        };
+        // Frame 1: the box so far is the frame itself (diagonal 5); frame 2: the box is 3 x 10.
+        let k2 = 100.0 / (9.0f64 + 100.0).sqrt();
+        let want = [60.0, 80.0, 0.0, 6.0 * k2, -3.0 * k2, -2.0 * k2];
+        let got = live(&scaled);
+        assert!(
+            got.iter().zip(want).all(|(g, w)| (g - w).abs() < 1e-9),
+            "{got:?}"
+        );
+        // Once the stroke is whole, the whole stroke's scaling is the features.
+        let whole = scaled.extract(&a);
+        assert_eq!(whole.len(), 3);
+        assert!((whole.as_slice()[0] - 3.0 * k2).abs() < 1e-9);
+    }
+
+    #[test]
+    fn a_path_is_perceived_scaled_and_never_resampled() {
+        let f = FeatureConfig {
+            scale_to: Some(10.0),
+            resample_hz: Some(1000.0),
+            ..FeatureConfig::paper()
+        };
+        let x = f.perceive_path(&[[0.0, 0.0], [30.0, 40.0], [30.0, 0.0]]);
+        assert_eq!(x.as_slice(), &[6.0, 8.0, 0.0, -8.0]);
+        assert_eq!(
+            FeatureConfig::paper()
+                .perceive_path(&[[1.0, 1.0], [2.0, 3.0]])
+                .as_slice(),
+            &[1.0, 2.0]
+        );
+    }
+
+    #[test]
     fn scale_normalisation_sets_the_diagonal() {
         let a = demo(&[[0.0, 0.0, 0.0], [30.0, 40.0, 10.0]]);
         let f = FeatureConfig {
             scale_to: Some(100.0),
-            ..FeatureConfig::default()
+            ..FeatureConfig::paper()
         };
         assert_eq!(f.positions(&a), vec![[0.0, 0.0], [60.0, 80.0]]);
     }
@@ -221,7 +352,7 @@ mod tests {
         let a = demo(&[[0.0, 0.0, 0.0], [1.0, 1.0, 1e15]]);
         let f = FeatureConfig {
             resample_hz: Some(100.0),
-            ..FeatureConfig::default()
+            ..FeatureConfig::paper()
         };
         let e = f
             .check(std::path::Path::new("d.jsonl"), std::slice::from_ref(&a))
@@ -242,7 +373,7 @@ mod tests {
         for bad in [0.0, -1.0, f64::NAN, f64::INFINITY] {
             let f = FeatureConfig {
                 resample_hz: Some(bad),
-                ..FeatureConfig::default()
+                ..FeatureConfig::paper()
             };
             assert!(
                 f.check(std::path::Path::new("d"), std::slice::from_ref(&ok))

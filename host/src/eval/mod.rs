@@ -131,8 +131,9 @@ pub fn run_fold(
         .filter(|d| !unseen.contains(&d.concept))
         .collect();
     let feats = |d: &Demo| cfg.features.extract(d);
-    let mut learner = Learner::new(
+    let mut learner = Learner::with_features(
         cfg.learner.clone(),
+        cfg.features.clone(),
         order_seed(cfg.seed, fold, order) ^ 0x5EED,
     );
     let mut teacher = NoisyTeacher::new(

@@ -101,7 +101,8 @@ pub fn learn_and_recall(
     with_baselines: bool,
 ) -> Result<RunResult, HmmError> {
     let feats = |d: &Demo| cfg.features.extract(d);
-    let mut learner = Learner::new(cfg.learner.clone(), learner_seed);
+    let mut learner =
+        Learner::with_features(cfg.learner.clone(), cfg.features.clone(), learner_seed);
     let mut teacher = OracleTeacher::new();
     let mut taught = std::collections::HashSet::new();
     let mut steps = Vec::with_capacity(train.len());

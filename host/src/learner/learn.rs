@@ -66,6 +66,17 @@ impl Learner {
         }
     }
 
+    /// A learner with an empty memory that perceives strokes with `features` (recorded in the memory).
+    pub fn with_features(
+        config: LearnerConfig,
+        features: crate::data::FeatureConfig,
+        seed: u64,
+    ) -> Self {
+        Learner {
+            memory: Memory::with_features(config, features, seed),
+        }
+    }
+
     /// Its configuration.
     pub fn config(&self) -> &LearnerConfig {
         &self.memory.config

@@ -6,6 +6,7 @@ use serde::{Deserialize, Serialize};
 
 use super::ids::{ConceptId, ModelId};
 use super::{LearnerConfig, LlMin};
+use crate::data::FeatureConfig;
 use crate::hmm::{GaussianHmm, Sequence};
 
 /// Where a model lives.
@@ -71,6 +72,10 @@ pub struct Concept {
 pub struct Memory {
     /// The configuration it was learned with.
     pub config: LearnerConfig,
+    /// The perception it was taught with: every stroke recalled by it or taught to it further becomes
+    /// frames this way (files written before it was recorded were taught with [`FeatureConfig::paper`]).
+    #[serde(default = "FeatureConfig::paper")]
+    pub features: FeatureConfig,
     /// Concepts in order of creation.
     pub concepts: Vec<Concept>,
     /// Exemplars and prototypes in order of creation.
@@ -196,11 +201,19 @@ fn crc32(bytes: &[u8]) -> u32 {
 }
 
 impl Memory {
-    /// An empty memory; `seed` drives every random choice the learner makes.
+    /// An empty memory with the default perception of its rules ([`LearnerConfig::default_features`]);
+    /// `seed` drives every random choice the learner makes.
     pub fn new(config: LearnerConfig, seed: u64) -> Self {
+        let features = config.default_features();
+        Memory::with_features(config, features, seed)
+    }
+
+    /// An empty memory that perceives strokes with `features`.
+    pub fn with_features(config: LearnerConfig, features: FeatureConfig, seed: u64) -> Self {
         use rand::SeedableRng;
         Memory {
             config,
+            features,
             concepts: Vec::new(),
             models: Vec::new(),
             demos_seen: 0,

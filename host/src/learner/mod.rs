@@ -19,6 +19,7 @@ mod tests;
 
 use serde::{Deserialize, Serialize};
 
+use crate::data::FeatureConfig;
 use crate::hmm::HmmConfig;
 
 pub use ids::{ConceptId, ModelId};
@@ -114,6 +115,15 @@ impl LearnerConfig {
             min_exemplars_per_cluster: 3,
             ll_min: LlMin::PerDemo,
             distance_samples: 5,
+        }
+    }
+
+    /// The perception a new memory taught with these rules gets unless told otherwise: the paper's for
+    /// the paper's rules (its reproduction), the measured default ([`FeatureConfig::default`]) else.
+    pub fn default_features(&self) -> FeatureConfig {
+        match self.rules {
+            Rules::Paper => FeatureConfig::paper(),
+            Rules::AllModels => FeatureConfig::default(),
         }
     }
 

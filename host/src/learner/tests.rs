@@ -167,6 +167,50 @@ fn memory_saves_and_loads_and_refuses_foreign_or_damaged_files() {
     assert_eq!(Memory::load(&path).unwrap(), mem);
 }
 
+/// A file written before memories recorded their perception (no `features`) was taught with the paper's:
+/// it loads with it, and recalls exactly as it did.
+#[test]
+fn an_older_memory_file_keeps_the_paper_perception_and_recalls_as_before() {
+    let demos = sample_demos();
+    let paper = crate::data::FeatureConfig::paper();
+    let mut l = Learner::with_features(LearnerConfig::default(), paper.clone(), 7);
+    let mut t = OracleTeacher::new();
+    for d in &demos[..30] {
+        t.present(&d.concept);
+        l.observe(&paper.extract(d), &mut t).unwrap();
+    }
+    let mut old = serde_json::to_value(&l.memory).unwrap();
+    assert!(old.as_object_mut().unwrap().remove("features").is_some());
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("old.json");
+    std::fs::write(&path, Memory::file_bytes(&old)).unwrap();
+    let back = Learner {
+        memory: Memory::load(&path).unwrap(),
+    };
+    assert_eq!(back.memory.features, paper);
+    assert_eq!(back.memory, l.memory);
+    for d in &demos[30..] {
+        let (a, b) = (
+            l.recall(&paper.extract(d)),
+            back.recall(&back.memory.features.extract(d)),
+        );
+        assert_eq!(a, b, "{}", d.id);
+    }
+    // A new memory records its perception; the paper's rules keep the paper's.
+    let scaled = crate::data::FeatureConfig {
+        scale_to: Some(100.0),
+        ..paper.clone()
+    };
+    let m = Memory::with_features(LearnerConfig::default(), scaled.clone(), 1);
+    m.save(&path).unwrap();
+    assert_eq!(Memory::load(&path).unwrap().features, scaled);
+    assert_eq!(Memory::new(LearnerConfig::paper(), 1).features, paper);
+    assert_eq!(
+        Memory::new(LearnerConfig::default(), 1).features,
+        crate::data::FeatureConfig::default()
+    );
+}
+
 /// An error and its causes, as the command line prints them.
 fn chain(e: &dyn std::error::Error) -> String {
     let mut s = e.to_string();

@@ -1,6 +1,6 @@
 //! What the learner sees of a performance: the camera's path smoothed, as displacements per frame.
 
-use crate::data::features::displacements;
+use crate::data::FeatureConfig;
 use crate::hmm::Sequence;
 
 /// Gaussian smoothing of a path (`sigma` in frames, the ends renormalised): the camera's track jitters
@@ -26,7 +26,8 @@ pub fn smooth(path: &[[f64; 2]], sigma: f64) -> Vec<[f64; 2]> {
 pub const PERCEIVE_SIGMA: f64 = 1.5;
 
 /// What the learner perceives of a performance: displacements per frame of the smoothed path, as for a
-/// demonstration.
-pub fn perceive(performed: &[[f64; 2]]) -> Sequence {
-    displacements(&smooth(performed, PERCEIVE_SIGMA))
+/// demonstration, by the memory's perception `features` (its size normalisation; the path is already at
+/// the demonstrations' frame rate).
+pub fn perceive(performed: &[[f64; 2]], features: &FeatureConfig) -> Sequence {
+    features.perceive_path(&smooth(performed, PERCEIVE_SIGMA))
 }

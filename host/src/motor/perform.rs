@@ -422,7 +422,12 @@ struct Played {
 /// Whether `learner` recognises a performed path (the demonstrations' frame) as `concept`, seeing it as it
 /// sees a demonstration ([`perceive`]).
 pub fn recognised_by(learner: &Learner, concept: ConceptId) -> impl Fn(&[[f64; 2]]) -> bool + '_ {
-    move |performed| learner.recall(&perceive(performed)).map(|r| r.concept) == Some(concept)
+    move |performed| {
+        learner
+            .recall(&perceive(performed, &learner.memory.features))
+            .map(|r| r.concept)
+            == Some(concept)
+    }
 }
 
 /// A performance: the target and what the camera saw, both in the demonstrations' frame.

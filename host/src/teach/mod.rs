@@ -20,7 +20,7 @@ pub use robot::{BabbleProgress, BodyWatch, DeviceRobot, EarlyGuess, Robot, Robot
 pub use session::{undo_path, Session, Source, LIVE};
 pub use teachers::TerminalTeacher;
 
-use crate::data::{Demo, FeatureConfig};
+use crate::data::Demo;
 use crate::hmm::HmmError;
 use crate::learner::{LearnerConfig, Memory, MemoryError, Teacher};
 use crate::progress::Progress;
@@ -76,7 +76,8 @@ pub struct SessionSummary {
     pub ltm: usize,
 }
 
-/// The memory at `path`, or a new one with `config` and `seed` when the file does not exist.
+/// The memory at `path`, or a new one with `config`, its rules' perception and `seed` when the file does not
+/// exist. Demos become frames by the memory's own perception ([`Memory::features`]).
 pub fn open_memory(path: &Path, config: &LearnerConfig, seed: u64) -> Result<Memory, MemoryError> {
     if path.exists() {
         Memory::load(path)
@@ -100,8 +101,6 @@ pub enum Start {
 pub struct TeachConfig {
     /// The data's name as the journal records it (a resume must name the same data).
     pub data_name: String,
-    /// How demos become the learner's features.
-    pub features: FeatureConfig,
     /// The memory file, saved after every demo; its journal lives beside it ([`Journal::path_for`]).
     pub memory_path: PathBuf,
     /// Afresh or resumed.

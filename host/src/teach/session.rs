@@ -34,7 +34,6 @@ pub enum Source<'a> {
 
 /// A teach session in progress.
 pub struct Session<'r> {
-    features: FeatureConfig,
     memory_path: PathBuf,
     memory: Memory,
     journal: Journal,
@@ -97,7 +96,6 @@ impl<'r> Session<'r> {
         }
         robot.sync(&memory)?;
         Ok(Session {
-            features: cfg.features.clone(),
             memory_path: cfg.memory_path.clone(),
             memory,
             journal,
@@ -132,9 +130,9 @@ impl<'r> Session<'r> {
         &mut *self.robot
     }
 
-    /// How demos become the learner's features.
+    /// How demos become the learner's features: the memory's own perception.
     pub fn features(&self) -> &FeatureConfig {
-        &self.features
+        &self.memory.features
     }
 
     /// A resumed live session's demonstration that was being taught when the session stopped: teach it
@@ -163,7 +161,7 @@ impl<'r> Session<'r> {
             self.begin_live(i, demo)?;
         }
         teacher.shown(demo);
-        let x = self.features.extract(demo);
+        let x = self.memory.features.extract(demo);
         let scores = match self.replay.front() {
             Some(Entry::Scores { demo, scores, .. }) if *demo == i => {
                 let s = scores.clone();

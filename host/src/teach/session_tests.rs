@@ -6,7 +6,7 @@ use std::panic::{catch_unwind, AssertUnwindSafe};
 use std::path::{Path, PathBuf};
 
 use super::*;
-use crate::data::{self, FeatureConfig};
+use crate::data;
 use crate::hmm::{GaussianHmm, Sequence};
 use crate::learner::{ConceptId, Judgment, ModelId, OracleTeacher};
 use crate::progress::Quiet;
@@ -111,7 +111,6 @@ fn demos_of(pick: [&str; 3]) -> Vec<Demo> {
 fn config(memory: &Path, start: Start) -> TeachConfig {
     TeachConfig {
         data_name: "demos".into(),
-        features: FeatureConfig::default(),
         memory_path: memory.into(),
         start,
         verbose: false,

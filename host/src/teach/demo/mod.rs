@@ -15,7 +15,7 @@ use std::ffi::OsStr;
 use std::path::{Path, PathBuf};
 
 use super::{recall, teach, DeviceRobot, RecallError, SessionError, Start, TeachConfig};
-use crate::data::{self, DataError, Demo, FeatureConfig};
+use crate::data::{self, DataError, Demo};
 use crate::eval::folds;
 use crate::learner::{Learner, LearnerConfig, Memory, MemoryError, OracleTeacher};
 use crate::motor::camera::CameraClient;
@@ -236,16 +236,16 @@ pub fn run(cfg: &DemoConfig, demos: &[Demo], phases: &dyn Phases) -> Result<Demo
         );
     }
     let mut robot = DeviceRobot::new(client);
-    let features = FeatureConfig::default();
     // The learner seed `eval` uses on this fold, so the demo reproduces its learning.
     let memory = Memory::new(
         LearnerConfig::default(),
         crate::eval::learner_seed(cfg.seed, cfg.fold, 0),
     );
+    // The perception is the new memory's (its rules' default), for teaching, recall and the host's check.
+    let features = memory.features.clone();
     let mut teacher = OracleTeacher::new();
     let teach_cfg = TeachConfig {
         data_name: cfg.out.join("train.jsonl").display().to_string(),
-        features: features.clone(),
         memory_path: memory_path.clone(),
         start: Start::Fresh,
         verbose: cfg.verbose,

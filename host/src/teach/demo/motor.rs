@@ -159,7 +159,7 @@ pub fn run<T: Transport>(
         let mut body = DeviceBody::new(&mut robot.client, camera, cfg.speed);
         let p: Performance = perform(&mut body, &program, hmm).map_err(motor(name))?;
         let late = late + body.late_feeds;
-        let seen = perceive(&p.performed);
+        let seen = perceive(&p.performed, &memory.features);
         let frames: Vec<Vec<f32>> = seen
             .frames()
             .map(|f| f.iter().map(|&v| v as f32).collect())
