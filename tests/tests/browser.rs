@@ -220,23 +220,7 @@ fn a_person_at_the_page_teaches_what_teach_of_the_recording_teaches() {
 
     // The same memory from `teach` of the recording, with the same seed and the oracle's answers.
     let replayed = dir.path().join("teach.json");
-    ok(
-        sim.marionette()
-            .args(["teach", "--teacher", "oracle", "--timeout-ms", "2000"])
-            .arg("--port")
-            .arg(sim.serial())
-            .arg("--data")
-            .arg(&record)
-            .arg("--memory")
-            .arg(&replayed)
-            .args(["--seed", &SEED.to_string()])
-            .output()
-            .unwrap(),
-        "teach of the recording",
-    );
-    let load = |p: &Path| -> serde_json::Value {
-        serde_json::from_str(&std::fs::read_to_string(p).unwrap()).unwrap()
-    };
+    teach_recording(&sim, &record, &replayed, &[]);
     let (web, teach) = (load(&memory), load(&replayed));
     for key in ["concepts", "models", "demos_seen"] {
         assert_eq!(web[key], teach[key], "the memories differ in {key}");
@@ -481,30 +465,7 @@ fn the_page_asks_whether_a_drawing_the_robot_rejects_is_a_new_concept() {
 
     // `teach --reject` of the recording makes the page's memory.
     let replayed = dir.path().join("teach.json");
-    ok(
-        sim.marionette()
-            .args([
-                "teach",
-                "--teacher",
-                "oracle",
-                "--timeout-ms",
-                "2000",
-                "--reject",
-            ])
-            .arg("--port")
-            .arg(sim.serial())
-            .arg("--data")
-            .arg(&record)
-            .arg("--memory")
-            .arg(&replayed)
-            .args(["--seed", &SEED.to_string()])
-            .output()
-            .unwrap(),
-        "teach --reject of the recording",
-    );
-    let load = |p: &Path| -> serde_json::Value {
-        serde_json::from_str(&std::fs::read_to_string(p).unwrap()).unwrap()
-    };
+    teach_recording(&sim, &record, &replayed, &["--reject"]);
     assert_eq!(load(&memory), load(&replayed), "the memories differ");
     eprintln!(
         "browser session with rejection: {} demonstrations in {:.0} s; settled at {} and {} for the rejected \
@@ -514,6 +475,31 @@ fn the_page_asks_whether_a_drawing_the_robot_rejects_is_a_new_concept() {
         tick["settled"],
         circle["settled"]
     );
+}
+
+/// `marionette teach` of a page's recording into `memory`, with the oracle's answers and the page's seed:
+/// what the page taught must be what this teaches.
+fn teach_recording(sim: &OwnedSim, record: &Path, memory: &Path, extra: &[&str]) {
+    ok(
+        sim.marionette()
+            .args(["teach", "--teacher", "oracle", "--timeout-ms", "2000"])
+            .args(extra)
+            .arg("--port")
+            .arg(sim.serial())
+            .arg("--data")
+            .arg(record)
+            .arg("--memory")
+            .arg(memory)
+            .args(["--seed", &SEED.to_string()])
+            .output()
+            .unwrap(),
+        &format!("teach {} of the recording", extra.join(" ")),
+    );
+}
+
+/// A memory file as JSON.
+fn load(p: &Path) -> serde_json::Value {
+    serde_json::from_str(&std::fs::read_to_string(p).unwrap()).unwrap()
 }
 
 /// Seconds of the camera's clock the first performance's frames span.
