@@ -432,8 +432,10 @@ async def teach_one(args, page, tab, server, i, demo, report, plan):
                 server.send_signal(signal.SIGKILL)
                 server.wait()
                 entry["killed_after"] = list(entry["answers"])
-                # After a kill with the question open, one more after a journaled No; then no more.
-                plan["arm"] = "no" if plan["arm"] == "open" and not entry["answers"] else None
+                # After a kill with the question open, one more after a journaled No; then no more. A kill of
+                # --kill-after-answer is its own and leaves that plan as it was.
+                if i != args.kill_after_answer:
+                    plan["arm"] = "no" if plan["arm"] == "open" and not entry["answers"] else None
                 server, url = start_server(args, resume=True)
                 page.server = server
                 await tab.goto(url)

@@ -97,6 +97,9 @@ fn a_person_at_the_page_teaches_what_teach_of_the_recording_teaches() {
             .args(["--seed", &SEED.to_string(), "--odd-rate"])
             .args(["--kill-at", &KILL_AT.to_string()])
             .args(["--undo-at", &UNDO_AT.to_string()])
+            // A kill after the undo whichever demonstration first gets a No after KILL_AT (the page's
+            // pointer events, and so its guesses, vary from run to run).
+            .args(["--kill-after-answer", &(UNDO_AT + 2).to_string()])
             .args(["--recall", &RECALLED.to_string()])
             // The page hears from the server within a second or two; a minute of silence is a failure.
             .args(["--wait-s", "60"])
