@@ -8,6 +8,7 @@ use std::collections::HashMap;
 use std::sync::mpsc::Receiver;
 
 use marionette_host::data::{Demo, Point};
+use marionette_host::hmm::Sequence;
 use marionette_host::learner::reject::{self, Thresholds};
 use marionette_host::learner::{ConceptId, Judgment, Learner, Memory, ModelId, Teacher};
 use marionette_host::teach::{EarlyGuess, Session, SessionError};
@@ -214,7 +215,7 @@ impl Worker<'_, '_> {
             .and_then(|c| settled(&early, x.len(), c));
         self.out.send(ToPage::Stroke { points, settled });
         if self.recall {
-            return self.recall_stroke(&demo, scores);
+            return self.recall_stroke(&x, scores);
         }
         self.learn(&demo, scores)
     }
@@ -250,22 +251,20 @@ impl Worker<'_, '_> {
         }
     }
 
+    /// Recall mode: recognises the stroke perceived as `x` (scored `scores` while it was drawn, if they
+    /// hold) and performs what it names.
     fn recall_stroke(
         &mut self,
-        demo: &Demo,
+        x: &Sequence,
         scores: Option<Vec<(ModelId, f64)>>,
     ) -> Result<(), SessionError> {
         self.state(Phase::Busy);
         let scores = match scores {
             Some(s) => s,
             None if self.session.memory().models.is_empty() => Vec::new(),
-            None => {
-                let x = self.session.features().extract(demo);
-                self.session.robot().score(&x)?
-            }
+            None => self.session.robot().score(x)?,
         };
-        let frames = self.session.features().extract(demo).len();
-        let answer = device_answer(self.session.memory(), &scores, frames);
+        let answer = device_answer(self.session.memory(), &scores, x.len());
         let Some(Some(concept)) = answer else {
             self.out.send(ToPage::Recognised {
                 concept: None,
