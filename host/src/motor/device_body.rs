@@ -1,7 +1,8 @@
 //! The real body: programs played open loop while the camera records, each sent to the device's RAM and
 //! played once (`Request::PlayOnce`: no flash written; babbling's batches and practice plays), or, when
-//! longer than the device's scratch buffer, uploaded as a motor table (one sector erase). The device's watchdog is fed while a program plays, and a feed that came too late (the
-//! program may have been cut short and the strings walked to rest) fails the play.
+//! longer than the device's scratch buffer, uploaded as a motor table (one sector erase). The device's
+//! watchdog is fed while a program plays, and a feed that came too late (the program may have been cut
+//! short and the strings walked to rest) fails the play.
 
 use std::time::{Duration, Instant};
 
