@@ -1,4 +1,5 @@
-//! Rejection rules measured side by side on one learning run per split (host/README.md, Rejection): each
+//! Rejection rules measured side by side on one learning run per split (host/README.md, Rejection), and
+//! likelihood ratios against threshold models (`threshold_models_side_by_side`): each
 //! rule's unseen demos rejected at the calibrated thresholds and at its best common shift with at most 5 %
 //! of the taught demos falsely rejected. Ignored (minutes of CPU); run it with
 //! `cargo test --release -p marionette-host --test open_set_rules -- --ignored --nocapture`
@@ -517,5 +518,341 @@ fn punishments_saved_by_asking_if_a_rejected_demo_is_new() {
             "with the oracle the question changes only the dialogue"
         );
         assert!(asked_p <= plain_p);
+    }
+}
+
+/// Lee & Kim's threshold model (IEEE PAMI 1999): an ergodic HMM of `states`, each keeping its own
+/// self-transition `stay[j]`, every other transition out of it shared evenly by the other states, so it
+/// explains any recombination of the taught models' strokes. Scored in O(N) per frame (the transitions
+/// into a state are its stay plus the common pool minus its own share).
+struct ThresholdModel {
+    states: Vec<marionette_host::hmm::Gaussian>,
+    stay: Vec<f64>,
+}
+
+impl ThresholdModel {
+    /// All states of every model recall ranks.
+    fn of_all_states(mem: &Memory) -> ThresholdModel {
+        let kinds = mem.ranked_kinds();
+        let mut states = Vec::new();
+        let mut stay = Vec::new();
+        for m in mem.models.iter().filter(|m| kinds.contains(&m.kind)) {
+            let n = m.hmm.n_states();
+            for (j, g) in m.hmm.states().iter().enumerate() {
+                states.push(g.clone());
+                stay.push(m.hmm.trans()[j * n + j].clamp(0.0, 0.999));
+            }
+        }
+        ThresholdModel { states, stay }
+    }
+
+    /// `k` states: k-means (Lloyd, k-means++ seeding with `seed`) of every ranked state's mean, each cluster
+    /// one Gaussian matching its members' moments, its stay their mean stay.
+    fn reduced(mem: &Memory, k: usize, seed: u64) -> ThresholdModel {
+        use marionette_host::hmm::{CovMatrix, Gaussian};
+        use rand::{Rng, SeedableRng};
+        let all = ThresholdModel::of_all_states(mem);
+        let d = all.states[0].dim();
+        let means: Vec<&[f64]> = all.states.iter().map(|g| g.mean()).collect();
+        let sq = |a: &[f64], b: &[f64]| a.iter().zip(b).map(|(x, y)| (x - y).powi(2)).sum::<f64>();
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+        let mut centres: Vec<Vec<f64>> = vec![means[rng.gen_range(0..means.len())].to_vec()];
+        while centres.len() < k.min(means.len()) {
+            let d2: Vec<f64> = means
+                .iter()
+                .map(|m| {
+                    centres
+                        .iter()
+                        .map(|c| sq(m, c))
+                        .fold(f64::INFINITY, f64::min)
+                })
+                .collect();
+            let total: f64 = d2.iter().sum();
+            if total <= 0.0 {
+                break;
+            }
+            let mut r = rng.gen_range(0.0..total);
+            let mut pick = 0;
+            for (i, w) in d2.iter().enumerate() {
+                if r < *w {
+                    pick = i;
+                    break;
+                }
+                r -= w;
+            }
+            centres.push(means[pick].to_vec());
+        }
+        let mut of = vec![0usize; means.len()];
+        for _ in 0..30 {
+            for (i, m) in means.iter().enumerate() {
+                of[i] = (0..centres.len())
+                    .min_by(|&a, &b| sq(m, &centres[a]).total_cmp(&sq(m, &centres[b])))
+                    .unwrap();
+            }
+            for (c, centre) in centres.iter_mut().enumerate() {
+                let members: Vec<usize> = (0..means.len()).filter(|&i| of[i] == c).collect();
+                if members.is_empty() {
+                    continue;
+                }
+                for (x, v) in centre.iter_mut().enumerate() {
+                    *v = members.iter().map(|&i| means[i][x]).sum::<f64>() / members.len() as f64;
+                }
+            }
+        }
+        let mut states = Vec::new();
+        let mut stay = Vec::new();
+        for (c, centre) in centres.iter().enumerate() {
+            let members: Vec<usize> = (0..means.len()).filter(|&i| of[i] == c).collect();
+            if members.is_empty() {
+                continue;
+            }
+            let mut cov = CovMatrix::zeros(d, d);
+            for &i in &members {
+                let g = &all.states[i];
+                let dm = nalgebra::DVector::from_iterator(
+                    d,
+                    g.mean().iter().zip(centre).map(|(a, b)| a - b),
+                );
+                cov += g.cov() + &dm * dm.transpose();
+            }
+            cov /= members.len() as f64;
+            states.push(Gaussian::new(centre.clone(), cov).unwrap());
+            stay.push(members.iter().map(|&i| all.stay[i]).sum::<f64>() / members.len() as f64);
+        }
+        ThresholdModel { states, stay }
+    }
+
+    /// A universal background model: one ergodic HMM of `k` states fitted to every demo the memory keeps.
+    fn background(mem: &Memory, k: usize, seed: u64) -> ThresholdModel {
+        use marionette_host::hmm::{HmmConfig, Init, Topology};
+        use rand::SeedableRng;
+        let seqs: Vec<Sequence> = mem
+            .models
+            .iter()
+            .flat_map(|m| m.demos.iter().cloned())
+            .collect();
+        let cfg = HmmConfig {
+            n_states: k,
+            topology: Topology::Ergodic,
+            init: Init::KMeansGmm,
+            max_iter: 10,
+            ..Default::default()
+        };
+        let w = vec![1.0; seqs.len()];
+        let (hmm, _) = cfg
+            .fit(&seqs, &w, &mut rand_chacha::ChaCha8Rng::seed_from_u64(seed))
+            .unwrap();
+        let n = hmm.n_states();
+        ThresholdModel {
+            states: hmm.states().to_vec(),
+            stay: (0..n).map(|j| hmm.trans()[j * n + j].min(0.999)).collect(),
+        }
+    }
+
+    fn log_likelihood(&self, x: &Sequence) -> f64 {
+        let n = self.states.len();
+        let other = (n.max(2) - 1) as f64;
+        let mut alpha = vec![1.0 / n as f64; n];
+        let mut total = 0.0;
+        let mut logb = vec![0.0; n];
+        for t in 0..x.len() {
+            let f = x.frame(t);
+            for (l, g) in logb.iter_mut().zip(&self.states) {
+                *l = g.log_density(f);
+            }
+            let top = logb.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+            if t > 0 {
+                let pool: f64 = alpha
+                    .iter()
+                    .zip(&self.stay)
+                    .map(|(a, s)| a * (1.0 - s))
+                    .sum();
+                let prev = alpha.clone();
+                for j in 0..n {
+                    let leave = prev[j] * (1.0 - self.stay[j]);
+                    alpha[j] = prev[j] * self.stay[j] + (pool - leave) / other;
+                }
+            }
+            let mut sum = 0.0;
+            for (a, l) in alpha.iter_mut().zip(&logb) {
+                *a *= (l - top).exp();
+                sum += *a;
+            }
+            total += top + sum.ln();
+            for a in &mut alpha {
+                *a /= sum;
+            }
+        }
+        total
+    }
+}
+
+/// Per concept, the kept demos' sequences in `reject::held_out`'s order.
+fn held_out_sequences(mem: &Memory) -> BTreeMap<ConceptId, Vec<&Sequence>> {
+    mem.concepts
+        .iter()
+        .map(|c| {
+            let xs = mem
+                .models
+                .iter()
+                .filter(|m| m.concept == c.id)
+                .flat_map(|m| m.demos.iter())
+                .collect();
+            (c.id, xs)
+        })
+        .collect()
+}
+
+/// How one kind of threshold model is made from a memory.
+type MakeThresholdModel = Box<dyn Fn(&Memory) -> ThresholdModel>;
+
+/// Likelihood-ratio rules against threshold models, beside the shipped rule, on the same splits.
+#[test]
+#[ignore = "minutes of CPU: a measurement, see host/README.md"]
+fn threshold_models_side_by_side() {
+    let path =
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../data/dollar1/classes.jsonl");
+    let demos = data::load(&path).unwrap();
+    let seeds = env_list("OPEN_SET_SEEDS", "1,4");
+    let n_folds = env_list("OPEN_SET_FOLDS", "1")[0] as usize;
+    let k = env_list("OPEN_SET_K", "5")[0] as usize;
+    let only = std::env::var("OPEN_SET_PROTOCOL").unwrap_or_default();
+    let mut splits: BTreeMap<&str, Vec<(Split, Vec<Sequence>)>> = BTreeMap::new();
+    let with_seqs = |train: &[&Demo], test: &[&Demo], unseen: &[String], seed: u64| {
+        let feats = FeatureConfig::default();
+        let xs = test.iter().map(|d| feats.extract(d)).collect();
+        (learn(train, test, unseen, seed), xs)
+    };
+    for &seed in &seeds {
+        let unseen = open_set::draw_unseen(&demos, 4, seed).unwrap();
+        if only != "user-dependent" {
+            for fold in 0..n_folds {
+                let (train, test) = folds::split(&demos, 5, fold, seed, order_seed(seed, fold, 0));
+                let train: Vec<&Demo> = train.iter().collect();
+                let test: Vec<&Demo> = test.iter().collect();
+                let s = order_seed(seed, fold, 0) ^ 0x5EED;
+                splits
+                    .entry("5-fold")
+                    .or_default()
+                    .push(with_seqs(&train, &test, &unseen, s));
+            }
+        }
+        if only != "5-fold" {
+            for (g, group) in protocols::groups(&demos, false).unwrap() {
+                let s = seed ^ g.len() as u64;
+                let (train, test) = protocols::user_dependent_split(&group, k, s);
+                splits.entry("user-dependent").or_default().push(with_seqs(
+                    &train,
+                    &test,
+                    &unseen,
+                    s ^ 0x5EED,
+                ));
+            }
+        }
+    }
+    let kinds: Vec<(&str, MakeThresholdModel)> = vec![
+        (
+            "all states (Lee & Kim)",
+            Box::new(ThresholdModel::of_all_states),
+        ),
+        (
+            "k-means 16 states",
+            Box::new(|m| ThresholdModel::reduced(m, 16, 7)),
+        ),
+        (
+            "k-means 32 states",
+            Box::new(|m| ThresholdModel::reduced(m, 32, 7)),
+        ),
+        (
+            "background HMM 16 states",
+            Box::new(|m| ThresholdModel::background(m, 16, 7)),
+        ),
+    ];
+    for (protocol, splits) in &splits {
+        // The shipped rule on these splits, for reference.
+        let mut shipped = Vec::new();
+        for (s, _) in splits {
+            let h = reject::held_out(&s.mem);
+            let th = thresholds(&s.mem, &h, Norm::PerFrame, false, 0.1);
+            shipped.push(rows_of(&s.mem, &th, Norm::PerFrame, &s.tests));
+        }
+        let (u0, t0, u5, t5) = figures(&shipped.concat(), f64::NEG_INFINITY);
+        println!(
+            "{protocol} | shipped per concept ll/T | {:.1} % / {:.1} % | {:.1} % at {:.1} %",
+            100.0 * u0,
+            100.0 * t0,
+            100.0 * u5,
+            100.0 * t5
+        );
+        for (name, make) in &kinds {
+            let started = std::time::Instant::now();
+            // Rows: (global ratio, per-concept ratio, min(shipped, per-concept ratio)).
+            let (mut global, mut per_concept, mut both) = (Vec::new(), Vec::new(), Vec::new());
+            let (mut pooled2, mut pooled5) = (Vec::new(), Vec::new());
+            let mut states = 0;
+            for ((s, xs), ship) in splits.iter().zip(&shipped) {
+                let tm = make(&s.mem);
+                states = states.max(tm.states.len());
+                let h = reject::held_out(&s.mem);
+                let seqs = held_out_sequences(&s.mem);
+                let mut th: BTreeMap<ConceptId, f64> = BTreeMap::new();
+                let mut pooled = Vec::new();
+                for (c, rows) in &h {
+                    let ratios: Vec<f64> = rows
+                        .iter()
+                        .zip(&seqs[c])
+                        .filter_map(|(d, x)| {
+                            let best = d.scores.iter().map(|s| s.1).max_by(f64::total_cmp)?;
+                            Some(per_frame(best - tm.log_likelihood(x), d.frames))
+                        })
+                        .collect();
+                    pooled.extend(&ratios);
+                    th.insert(*c, quantile(ratios, 0.1).unwrap_or(f64::NEG_INFINITY));
+                }
+                let pooled_q: Vec<f64> = [0.02, 0.05]
+                    .iter()
+                    .map(|&q| quantile(pooled.clone(), q).unwrap_or(f64::NEG_INFINITY))
+                    .collect();
+                let none = Thresholds::default();
+                for (((taught, concept, scores, t), x), ship_row) in
+                    s.tests.iter().zip(xs).zip(ship)
+                {
+                    let d = reject::decide(&s.mem, &none, scores, *t);
+                    let Some((c, m)) = d.best else { continue };
+                    let ll = scores.iter().find(|s| s.0 == m).unwrap().1;
+                    let right = s.mem.concept(c).unwrap().name == *concept;
+                    let r = per_frame(ll - tm.log_likelihood(x), *t);
+                    global.push((*taught, right, r, d.margin));
+                    pooled2.push((*taught, right, r - pooled_q[0], d.margin));
+                    pooled5.push((*taught, right, r - pooled_q[1], d.margin));
+                    let pc = r - th[&c];
+                    per_concept.push((*taught, right, pc, d.margin));
+                    both.push((*taught, right, pc.min(ship_row.2), d.margin));
+                }
+            }
+            for (rule, rows) in [
+                ("global ratio", &global),
+                (
+                    "one threshold: 2 % quantile of all held-out ratios",
+                    &pooled2,
+                ),
+                (
+                    "one threshold: 5 % quantile of all held-out ratios",
+                    &pooled5,
+                ),
+                ("per-concept 10 % quantile of the ratio", &per_concept),
+                ("min(shipped slack, per-concept ratio slack)", &both),
+            ] {
+                let (u0, t0, u5, t5) = figures(rows, f64::NEG_INFINITY);
+                println!(
+                    "{protocol} | {name} ({states} states) | {rule} | {:.1} % / {:.1} % | {:.1} % at {:.1} % | {:.0} s",
+                    100.0 * u0,
+                    100.0 * t0,
+                    100.0 * u5,
+                    100.0 * t5,
+                    started.elapsed().as_secs_f64()
+                );
+            }
+        }
     }
 }
