@@ -5,7 +5,7 @@ use std::path::Path;
 use anyhow::Result;
 use clap::{Args, ValueEnum};
 
-use marionette_host::data::FeatureConfig;
+use marionette_host::data::{FeatureConfig, PathShape, ShapeFrames};
 use marionette_host::hmm::{HmmConfig, Init, Topology};
 use marionette_host::learner::{ExemplarHmm, LearnerConfig, LlMin, Memory, Rules};
 
@@ -20,6 +20,29 @@ enum InitArg {
     TimeSegments,
     KmeansGmm,
 }
+
+/// What a frame of a shape perception holds.
+#[derive(Clone, Copy, Debug, ValueEnum)]
+pub enum ShapeFramesArg {
+    /// (dx, dy) from one resampled point to the next.
+    Steps,
+    /// (x, y, ux, uy): position and unit direction to the next point.
+    PositionsAndDirections,
+}
+
+impl From<ShapeFramesArg> for ShapeFrames {
+    fn from(a: ShapeFramesArg) -> Self {
+        match a {
+            ShapeFramesArg::Steps => ShapeFrames::Steps,
+            ShapeFramesArg::PositionsAndDirections => ShapeFrames::PositionsAndDirections,
+        }
+    }
+}
+
+/// A shape perception's frames unless told otherwise.
+const DEFAULT_SHAPE_FRAMES: ShapeFrames = ShapeFrames::PositionsAndDirections;
+/// A shape perception's size (the box's larger side) unless told otherwise.
+const DEFAULT_SHAPE_SIZE: f64 = 100.0;
 
 #[derive(Clone, Copy, ValueEnum)]
 enum RulesArg {
@@ -100,6 +123,17 @@ pub struct PerceptionArgs {
     /// pixels); default: the rules' perception (pixels with --rules paper).
     #[arg(long)]
     scale_to: Option<f64>,
+    /// Perceive the stroke's shape: resample it to this many points equally spaced along its length,
+    /// scaled so that its box's larger side is --shape-size (aspect kept); replaces --resample-hz and
+    /// --scale-to (0: displacements instead).
+    #[arg(long)]
+    resample_path: Option<usize>,
+    /// What a shape perception's frames hold (default: positions-and-directions).
+    #[arg(long, value_enum)]
+    shape_frames: Option<ShapeFramesArg>,
+    /// A shape perception's size: its box's larger side (default 100).
+    #[arg(long)]
+    shape_size: Option<f64>,
 }
 
 impl PerceptionArgs {
@@ -120,6 +154,53 @@ impl PerceptionArgs {
         if let Some(s) = given(self.scale_to, "scale-to")? {
             f.scale_to = s;
         }
+        // Displacement options given alone turn a shape perception off.
+        if self.resample_path.is_none() && (self.resample_hz.is_some() || self.scale_to.is_some()) {
+            f.path = None;
+        }
+        match self.resample_path {
+            Some(0) => f.path = None,
+            Some(points) => {
+                anyhow::ensure!(
+                    points >= 2,
+                    "--resample-path must be at least 2 points (or 0 for none), got {points}"
+                );
+                let old = f.path;
+                f.path = Some(PathShape {
+                    points,
+                    frames: old.map_or(DEFAULT_SHAPE_FRAMES, |p| p.frames),
+                    size: old.map_or(DEFAULT_SHAPE_SIZE, |p| p.size),
+                });
+                // The shape replaces the displacement options unless they were given too (an error below).
+                if self.resample_hz.is_none() {
+                    f.resample_hz = None;
+                }
+                if self.scale_to.is_none() {
+                    f.scale_to = None;
+                }
+            }
+            None => {}
+        }
+        if self.shape_frames.is_some() || self.shape_size.is_some() {
+            let Some(p) = f.path.as_mut() else {
+                anyhow::bail!("--shape-frames and --shape-size set a shape perception's: give --resample-path N too");
+            };
+            if let Some(k) = self.shape_frames {
+                p.frames = k.into();
+            }
+            if let Some(size) = self.shape_size {
+                anyhow::ensure!(
+                    size > 0.0 && size.is_finite(),
+                    "--shape-size must be positive, got {size}"
+                );
+                p.size = size;
+            }
+        }
+        anyhow::ensure!(
+            f.path.is_none() || (f.resample_hz.is_none() && f.scale_to.is_none()),
+            "--resample-path perceives the stroke's shape, which replaces --resample-hz and --scale-to: \
+             give one or the other"
+        );
         Ok(f)
     }
 
@@ -128,7 +209,7 @@ impl PerceptionArgs {
         let asked = self.apply(&memory.features)?;
         anyhow::ensure!(
             asked == memory.features,
-            "{}: the memory was taught with the perception \"{}\"; --resample-hz/--scale-to ask for \"{}\" \
+            "{}: the memory was taught with the perception \"{}\"; the perception options ask for \"{}\" \
              (a memory keeps its perception: leave the options out, or teach a new memory)",
             path.display(),
             memory.features.describe(),
@@ -236,7 +317,65 @@ mod tests {
         PerceptionArgs {
             resample_hz,
             scale_to,
+            resample_path: None,
+            shape_frames: None,
+            shape_size: None,
         }
+    }
+
+    #[test]
+    fn a_shape_perception_replaces_the_displacement_options_and_keeps_what_is_not_given() {
+        let shape = |n| PerceptionArgs {
+            resample_path: Some(n),
+            ..args(None, None)
+        };
+        let scaled = FeatureConfig {
+            scale_to: Some(100.0),
+            ..FeatureConfig::paper()
+        };
+        let f = shape(32).apply(&scaled).unwrap();
+        assert_eq!(f.scale_to, None);
+        assert_eq!(
+            f.path,
+            Some(PathShape {
+                points: 32,
+                frames: DEFAULT_SHAPE_FRAMES,
+                size: DEFAULT_SHAPE_SIZE
+            })
+        );
+        let steps = PerceptionArgs {
+            shape_frames: Some(ShapeFramesArg::Steps),
+            shape_size: Some(10.0),
+            ..args(None, None)
+        }
+        .apply(&f)
+        .unwrap();
+        assert_eq!(
+            steps.path.map(|p| (p.points, p.frames, p.size)),
+            Some((32, ShapeFrames::Steps, 10.0))
+        );
+        // Displacement options alone turn it off; 0 turns it off; both at once is an error.
+        assert_eq!(args(None, Some(50.0)).apply(&f).unwrap().path, None);
+        assert_eq!(shape(0).apply(&f).unwrap(), FeatureConfig::paper());
+        let both = PerceptionArgs {
+            scale_to: Some(50.0),
+            ..shape(32)
+        };
+        assert!(both
+            .apply(&scaled)
+            .unwrap_err()
+            .to_string()
+            .contains("replaces"));
+        let alone = PerceptionArgs {
+            shape_size: Some(10.0),
+            ..args(None, None)
+        };
+        assert!(alone
+            .apply(&scaled)
+            .unwrap_err()
+            .to_string()
+            .contains("--resample-path"));
+        assert!(shape(1).apply(&scaled).is_err());
     }
 
     #[test]

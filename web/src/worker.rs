@@ -120,14 +120,15 @@ impl Worker<'_, '_> {
     /// One stroke, from pen-down to pen-up, then what it is for (teaching or recall).
     fn stroke(&mut self) -> Result<(), SessionError> {
         let mut r = Resampler::default();
+        let dim = self.session.features().dim();
         let streaming = self
             .session
             .robot()
-            .stream_begin(2, self.cfg.report_every)?;
+            .stream_begin(dim, self.cfg.report_every)?;
         // The memory's perception of the stroke so far (a size-normalised memory: by its box so far).
         let mut live = self.session.features().live();
         let mut pushed = 0;
-        let mut streamed: Vec<[f64; 2]> = Vec::new();
+        let mut streamed: Vec<Vec<f64>> = Vec::new();
         let mut early: Vec<(u32, Option<ConceptId>)> = Vec::new();
         let mut failed: Option<StrokeError> = None;
         loop {
@@ -160,7 +161,7 @@ impl Worker<'_, '_> {
                         self.session.robot().stream_end()?;
                         self.session
                             .robot()
-                            .stream_begin(2, self.cfg.report_every)?;
+                            .stream_begin(dim, self.cfg.report_every)?;
                     }
                     live = self.session.features().live();
                     pushed = 0;
@@ -175,13 +176,12 @@ impl Worker<'_, '_> {
                 while pushed < pts.len() {
                     let p = pts[pushed];
                     pushed += 1;
-                    let Some(f) = live.push([p[0], p[1]]) else {
-                        continue;
-                    };
-                    streamed.push(f);
-                    if let Some(g) = self.session.robot().stream_frame(&f)? {
-                        early.push((g.frames, g.concept));
-                        self.early(&g);
+                    for f in live.push([p[0], p[1]]) {
+                        if let Some(g) = self.session.robot().stream_frame(&f)? {
+                            early.push((g.frames, g.concept));
+                            self.early(&g);
+                        }
+                        streamed.push(f);
                     }
                 }
             }
@@ -204,10 +204,7 @@ impl Worker<'_, '_> {
         // (they are unless its perception resamples or normalises the size, which needs the whole
         // stroke); else the session scores the stroke itself.
         let x = self.session.features().extract(&demo);
-        let same = x.len() == streamed.len()
-            && x.frames()
-                .zip(&streamed)
-                .all(|(a, b)| a[0] == b[0] && a[1] == b[1]);
+        let same = x.len() == streamed.len() && x.frames().zip(&streamed).all(|(a, b)| a == &b[..]);
         let scores = scores.filter(|_| same);
         let settled = scores
             .as_ref()

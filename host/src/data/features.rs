@@ -1,8 +1,10 @@
 //! What the learner perceives: displacement of the hand per frame (translation invariant, as in the paper),
-//! optionally after resampling to a fixed frame rate and normalising the gesture's size.
+//! optionally after resampling to a fixed frame rate and normalising the gesture's size; or the stroke's
+//! shape, resampled along its length ([`super::shape`]).
 
 use serde::{Deserialize, Serialize};
 
+use super::shape::{LiveShape, PathShape};
 use super::Demo;
 use crate::hmm::Sequence;
 pub use marionette_demo::bounds;
@@ -19,6 +21,11 @@ pub struct FeatureConfig {
     pub scale_to: Option<f64>,
     /// The frame rate assumed for points without timestamps.
     pub untimed_hz: f64,
+    /// Perceive the stroke's shape instead ([`PathShape`]: points equally spaced along its length, scaled
+    /// by the box's larger side); it replaces `resample_hz` and `scale_to`, which must then be `None`.
+    /// Memory files written before it existed perceive displacements.
+    #[serde(default)]
+    pub path: Option<PathShape>,
 }
 
 impl Default for FeatureConfig {
@@ -36,11 +43,25 @@ impl FeatureConfig {
             resample_hz: None,
             scale_to: None,
             untimed_hz: 30.0,
+            path: None,
         }
+    }
+
+    /// Values per frame: 2, or 4 for a shape of positions and directions.
+    pub fn dim(&self) -> usize {
+        self.path.map_or(2, |p| p.frames.dim())
     }
 
     /// A short description for messages: "pixels, recorded points", "scaled to 100, 60 Hz".
     pub fn describe(&self) -> String {
+        if let Some(p) = self.path {
+            return format!(
+                "shape of {} points along the stroke, {}, larger side {}",
+                p.points,
+                p.frames.name(),
+                p.size
+            );
+        }
         let size = match self.scale_to {
             Some(s) => format!("scaled to {s}"),
             None => "pixels".into(),
@@ -70,6 +91,9 @@ impl FeatureConfig {
 
     /// At most how many positions [`FeatureConfig::positions`] makes of `demo`, computed without making them.
     pub fn frames(&self, demo: &Demo) -> f64 {
+        if let Some(p) = self.path {
+            return p.points as f64;
+        }
         match self.resample_hz {
             None => demo.points.len() as f64,
             Some(hz) => {
@@ -98,6 +122,27 @@ impl FeatureConfig {
                 "the size to scale to must be positive, got {s}"
             )));
         }
+        if let Some(p) = self.path {
+            if self.resample_hz.is_some() || self.scale_to.is_some() {
+                return Err(bad(
+                    "a shape perception (resampling along the stroke) replaces resampling in time and \
+                     scaling: leave --resample-hz and --scale-to out"
+                        .into(),
+                ));
+            }
+            if p.points < 2 || p.points > MAX_FRAMES {
+                return Err(bad(format!(
+                    "a stroke's shape needs 2 to {MAX_FRAMES} points, got {}",
+                    p.points
+                )));
+            }
+            if !positive(p.size) {
+                return Err(bad(format!(
+                    "the shape's size must be positive, got {}",
+                    p.size
+                )));
+            }
+        }
         if !positive(self.untimed_hz) {
             return Err(bad(format!(
                 "the rate of untimed points must be positive, got {} Hz",
@@ -118,9 +163,16 @@ impl FeatureConfig {
         Ok(())
     }
 
-    /// Displacement per frame: `T − 1` frames of `(dx, dy)` for `T` positions.
+    /// The frames of a demo: displacement per frame (`T − 1` frames of `(dx, dy)` for `T` positions), or
+    /// its shape's frames.
     pub fn extract(&self, demo: &Demo) -> Sequence {
-        displacements(&self.positions(demo))
+        match self.path {
+            Some(p) => {
+                let pts: Vec<[f64; 2]> = demo.points.iter().map(|p| [p.x, p.y]).collect();
+                shape_sequence(&p, &pts)
+            }
+            None => displacements(&self.positions(demo)),
+        }
     }
 
     /// Scales a whole path (when `scale_to` is set) so that its bounding-box diagonal is `scale_to`.
@@ -137,8 +189,12 @@ impl FeatureConfig {
     }
 
     /// What the learner perceives of a path already at its frame rate (a performance brought back into
-    /// the demonstrations' frame): its displacements after this perception's scaling, never resampled.
+    /// the demonstrations' frame): its displacements after this perception's scaling, never resampled in
+    /// time; or its shape's frames, as of a demo.
     pub fn perceive_path(&self, path: &[[f64; 2]]) -> Sequence {
+        if let Some(p) = self.path {
+            return shape_sequence(&p, path);
+        }
         let mut pts = path.to_vec();
         self.scale(&mut pts);
         displacements(&pts)
@@ -151,8 +207,13 @@ impl FeatureConfig {
             lo: [f64::INFINITY; 2],
             hi: [f64::NEG_INFINITY; 2],
             last: None,
+            shape: self.path.map(|p| p.live()),
         }
     }
+}
+
+fn shape_sequence(shape: &PathShape, path: &[[f64; 2]]) -> Sequence {
+    Sequence::from_frames(&shape.frames_of(path)).expect("finite shape frames")
 }
 
 fn diagonal(lo: [f64; 2], hi: [f64; 2]) -> f64 {
@@ -165,18 +226,31 @@ fn diagonal(lo: [f64; 2], hi: [f64; 2]) -> f64 {
 /// by the bounding box of the points so far (a frame once sent to the device cannot be rescaled). The
 /// frames therefore equal [`FeatureConfig::extract`]'s only without scaling; with it, the stroke's
 /// ranking is made again from the whole stroke at pen-up, and only the early guesses see these.
-/// Resampling is the caller's (the points are taken as frames).
+/// Resampling in time is the caller's (the points are taken as frames); a shape perception's live frames
+/// are [`LiveShape`]'s.
 #[derive(Clone, Debug)]
 pub struct LiveFrames {
     scale_to: Option<f64>,
     lo: [f64; 2],
     hi: [f64; 2],
     last: Option<[f64; 2]>,
+    shape: Option<LiveShape>,
 }
 
 impl LiveFrames {
-    /// The next point; the frame from the previous one (none for the first point).
-    pub fn push(&mut self, p: [f64; 2]) -> Option<[f64; 2]> {
+    /// The next point; the frames it completes (for displacements, the one from the previous point; none
+    /// for the first point).
+    pub fn push(&mut self, p: [f64; 2]) -> Vec<Vec<f64>> {
+        if let Some(s) = &mut self.shape {
+            return s.push(p);
+        }
+        self.displacement(p)
+            .map(|f| f.to_vec())
+            .into_iter()
+            .collect()
+    }
+
+    fn displacement(&mut self, p: [f64; 2]) -> Option<[f64; 2]> {
         for i in 0..2 {
             self.lo[i] = self.lo[i].min(p[i]);
             self.hi[i] = self.hi[i].max(p[i]);
@@ -297,7 +371,7 @@ mod tests {
         let pts: Vec<[f64; 2]> = a.points.iter().map(|p| [p.x, p.y]).collect();
         let live = |f: &FeatureConfig| -> Vec<f64> {
             let mut l = f.live();
-            pts.iter().filter_map(|&p| l.push(p)).flatten().collect()
+            pts.iter().flat_map(|&p| l.push(p)).flatten().collect()
         };
         let paper = FeatureConfig::paper();
         assert_eq!(live(&paper), paper.extract(&a).as_slice());

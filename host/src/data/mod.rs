@@ -6,12 +6,14 @@
 pub mod dollar_xml;
 pub mod features;
 pub mod jsonl;
+pub mod shape;
 
 use std::path::{Path, PathBuf};
 
 pub use features::{FeatureConfig, MAX_FRAMES};
 /// The demonstration type lives in its own crate, shared with vision; these are the same types.
 pub use marionette_demo::{Demo, Point, MAX_COORDINATE, MAX_POINTS};
+pub use shape::{PathShape, ShapeFrames};
 
 /// A problem with an input file, naming where it is.
 #[derive(Debug, thiserror::Error)]

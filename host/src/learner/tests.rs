@@ -204,6 +204,27 @@ fn an_older_memory_file_keeps_the_paper_perception_and_recalls_as_before() {
     let m = Memory::with_features(LearnerConfig::default(), scaled.clone(), 1);
     m.save(&path).unwrap();
     assert_eq!(Memory::load(&path).unwrap().features, scaled);
+    // A file written before shape perceptions existed (no `path`) perceives displacements.
+    let mut v = serde_json::to_value(&m).unwrap();
+    assert!(v["features"]
+        .as_object_mut()
+        .unwrap()
+        .remove("path")
+        .is_some());
+    std::fs::write(&path, Memory::file_bytes(&v)).unwrap();
+    assert_eq!(Memory::load(&path).unwrap().features, scaled);
+    let shaped = crate::data::FeatureConfig {
+        path: Some(crate::data::PathShape {
+            points: 32,
+            frames: crate::data::ShapeFrames::PositionsAndDirections,
+            size: 100.0,
+        }),
+        ..paper.clone()
+    };
+    Memory::with_features(LearnerConfig::default(), shaped.clone(), 1)
+        .save(&path)
+        .unwrap();
+    assert_eq!(Memory::load(&path).unwrap().features, shaped);
     assert_eq!(Memory::new(LearnerConfig::paper(), 1).features, paper);
     assert_eq!(
         Memory::new(LearnerConfig::default(), 1).features,

@@ -113,9 +113,14 @@ pub fn concept_hmm(memory: &Memory, concept: ConceptId) -> Option<&GaussianHmm> 
         .map(|m| &m.hmm)
 }
 
-/// The generated trajectory (positions in the demonstrations' frame, one per frame).
+/// The generated trajectory (positions in the demonstrations' frame, one per frame): the generated frames
+/// integrated, or taken as they are when the perception's frames hold positions.
 pub fn target_path(hmm: &GaussianHmm) -> Vec<[f64; 2]> {
-    hmm.generate(true).iter().map(|p| [p[0], p[1]]).collect()
+    let positions = crate::data::shape::holds_positions(hmm.dim());
+    hmm.generate(!positions)
+        .iter()
+        .map(|p| [p[0], p[1]])
+        .collect()
 }
 
 fn diagonal(pts: &[[f64; 2]]) -> f64 {
