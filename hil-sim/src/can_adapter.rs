@@ -55,11 +55,14 @@ impl SlcanAdapter {
         stop: &AtomicBool,
     ) -> io::Result<()> {
         while !stop.load(Ordering::SeqCst) {
-            self.read_lines(io, TICK)?;
+            let heard = self.read_lines(io, TICK)?;
             while let Some(line) = self.pending.pop_front() {
                 self.handle_line(&line, device, io)?;
             }
             let mut dev = lock(device);
+            if heard {
+                dev.heard_host();
+            }
             if !dev.power().is_cut() {
                 dev.firmware_mut().tick();
             }
@@ -67,7 +70,8 @@ impl SlcanAdapter {
         Ok(())
     }
 
-    fn read_lines(&mut self, io: &mut impl BytePort, timeout: Duration) -> io::Result<()> {
+    /// Reads what the host sent; true when it sent anything.
+    fn read_lines(&mut self, io: &mut impl BytePort, timeout: Duration) -> io::Result<bool> {
         let mut buf = [0u8; 1024];
         let n = io.read_timeout(&mut buf, timeout)?;
         for &b in &buf[..n] {
@@ -78,7 +82,7 @@ impl SlcanAdapter {
                 None => {}
             }
         }
-        Ok(())
+        Ok(n > 0)
     }
 
     fn handle_line(

@@ -79,6 +79,17 @@ pub struct Args {
     /// `sectors_erased=N programs=M` (a motor-table upload erases a sector; a program played once none).
     #[arg(long, value_name = "FILE")]
     pub flash_report: Option<PathBuf>,
+    /// Append one line to FILE at shutdown saying how the paced clock ran (with the plant): `speed=K
+    /// device_s=.. wall_s=.. run_speed=.. plant_cpu_s=.. behind_s=.. held_s=.. holds=N holds_spent=N
+    /// longest_host_silence_device_ms=.. longest_host_silence_wall_ms=.. watchdog_trips=N`.
+    #[arg(long, value_name = "FILE")]
+    pub clock_report: Option<PathBuf>,
+    /// With the plant: while a program plays, device time runs at most 250 ms past the host's last bytes
+    /// and then waits for the host, at most MS of wall time per silence (0: never waits, as a board).
+    /// A host on a busy machine is then never late by the machine's fault; one gone quiet for longer, or
+    /// bytes held back by --delay-ms, still trip the watchdog.
+    #[arg(long, value_name = "MS", default_value_t = crate::pace::DEFAULT_WAIT_FOR_HOST.as_millis() as u64)]
+    pub wait_for_host_ms: u64,
     /// Boot in the provisioning state, as a board whose provisioning input is held at boot: the device
     /// takes a key (`marionette provision`), which ends the state, and carries out unsigned changes until
     /// then. Without it, a device that has no key refuses every change (`Unauthenticated(NoKey)`).
@@ -92,7 +103,8 @@ pub struct Args {
     pub camera: Option<PathBuf>,
     /// Run the device's clock (and with it the player, the watchdog, the plant and the camera's time
     /// stamps) this many times faster than real time, at most 64; the host's motor commands take the
-    /// same `--speed`. With the plant (`--camera`, `--plant`) the plant's thread is the device's time.
+    /// same `--speed`. With the plant (`--camera`, `--plant`) the plant's thread is the device's time
+    /// (and waits for a late host, see --wait-for-host-ms).
     #[arg(long, value_name = "K", value_parser = parse_speed, default_value_t = 1.0)]
     pub speed: f64,
     /// Write an SVG of the frame, strings and hand settled at `--pose` to FILE (`-`: standard output),
@@ -119,8 +131,9 @@ fn parse_id(s: &str) -> Result<u32, String> {
     })
 }
 
-/// The fastest `--speed`: at 64 the host must feed the watchdog every 7.8 ms of wall time, about what a
-/// busy 2-core machine still schedules.
+/// The fastest `--speed`. Device time waits for a late host (`--wait-for-host-ms`), so the watchdog's
+/// 500 ms (7.8 ms of wall time at 64) does not bound it; at 64 the host's own work is already most of a
+/// babbling run's wall time, and a camera frame's delay costs the alignment 64 times that in device time.
 pub const MAX_SPEED: f64 = 64.0;
 
 fn parse_speed(s: &str) -> Result<f64, String> {
@@ -173,6 +186,7 @@ impl Args {
                 .map(crate::plant::PlantConfig::load)
                 .transpose()?,
             camera: self.camera.clone(),
+            wait_for_host: Duration::from_millis(self.wait_for_host_ms),
             serial_link: self.serial.clone(),
             pwm_log: self.pwm_log.clone(),
             can_link: self.can.clone(),
@@ -233,6 +247,13 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     if let Some(path) = &args.flash_report {
         append_line(path, &emulator.flash_summary())
             .with_context(|| format!("appending to the flash report {}", path.display()))?;
+    }
+    if let Some(path) = &args.clock_report {
+        let line = emulator
+            .clock_summary()
+            .unwrap_or_else(|| "no paced clock (no plant)".into());
+        append_line(path, &line)
+            .with_context(|| format!("appending to the clock report {}", path.display()))?;
     }
     let flash = emulator.endpoints().flash.clone();
     emulator

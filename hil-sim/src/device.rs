@@ -8,7 +8,9 @@ use marionette_firmware::{Device, PlayerConfig, StorageLayout};
 
 use crate::clock::SimClock;
 use crate::flash::{FlashFileError, Power, SimFlash};
+use crate::pace::Heard;
 use crate::pwm::RecordingPwm;
+use marionette_firmware::Clock;
 
 /// The firmware as `hil-sim` runs it.
 pub type Firmware = Device<SimFlash, RecordingPwm, SimClock>;
@@ -84,6 +86,7 @@ pub struct SimDevice {
     power: Power,
     pwm: RecordingPwm,
     clock: SimClock,
+    heard: Heard,
 }
 
 /// A device shared by the link threads.
@@ -124,11 +127,16 @@ impl SimDevice {
         .map_err(BootError::Firmware)?;
         firmware.set_info(info(StorageKind::File, config.provisioning));
         firmware.set_provisioning(config.provisioning);
+        let heard = Heard {
+            device_us: clock.now_us(),
+            wall: std::time::Instant::now(),
+        };
         Ok(Self {
             firmware,
             power,
             pwm,
             clock,
+            heard,
         })
     }
 
@@ -160,6 +168,19 @@ impl SimDevice {
     /// The device's clock (clones share the time).
     pub fn clock(&self) -> &SimClock {
         &self.clock
+    }
+
+    /// The host's bytes reached a link now (before the injected faults): see [`crate::pace`].
+    pub fn heard_host(&mut self) {
+        self.heard = Heard {
+            device_us: self.clock.now_us(),
+            wall: std::time::Instant::now(),
+        };
+    }
+
+    /// When the host was last heard on a link (boot, before it ever was).
+    pub fn heard(&self) -> Heard {
+        self.heard
     }
 
     /// Makes the flash file durable; call before exiting.

@@ -63,6 +63,9 @@ pub struct EmulatorConfig {
     pub plant: Option<crate::plant::PlantConfig>,
     /// Make this path a Unix socket streaming the camera's frames (`t_ms x y` lines).
     pub camera: Option<PathBuf>,
+    /// With a paced clock: how long device time waits for a host gone quiet while a program plays, per
+    /// silence ([`crate::pace`]; zero, the default here: never, as a real device).
+    pub wait_for_host: std::time::Duration,
 }
 
 /// Why the emulator could not start.
@@ -106,6 +109,8 @@ pub struct Emulator {
     endpoints: Endpoints,
     plant: Option<crate::plant_loop::SharedPlant>,
     serial_faults: [Arc<crate::faults::FaultCounts>; 2],
+    pace: Arc<crate::pace::PaceStats>,
+    speed: Option<f64>,
     _temp_flash: Option<tempfile::TempPath>,
 }
 
@@ -142,6 +147,8 @@ impl Emulator {
             endpoints,
             plant: None,
             serial_faults: runner.fault_counts(),
+            pace: Arc::default(),
+            speed: None,
             _temp_flash: temp_flash,
         };
         emulator.spawn("serial", serial, move |dev, io, stop| {
@@ -160,7 +167,12 @@ impl Emulator {
                 .plant
                 .clone()
                 .unwrap_or_else(crate::plant::PlantConfig::default_config);
-            emulator.run_plant(plant, config.camera.as_deref(), config.sim.clock.clone())?;
+            emulator.run_plant(
+                plant,
+                config.camera.as_deref(),
+                config.sim.clock.clone(),
+                config.wait_for_host,
+            )?;
         }
         Ok(emulator)
     }
@@ -170,6 +182,7 @@ impl Emulator {
         config: crate::plant::PlantConfig,
         camera: Option<&std::path::Path>,
         clock: crate::clock::SimClock,
+        wait_for_host: std::time::Duration,
     ) -> Result<(), StartError> {
         use crate::plant_loop::{self, CameraSocket};
         let socket = camera
@@ -184,10 +197,12 @@ impl Emulator {
         let plant = Arc::new(std::sync::Mutex::new(crate::plant::Plant::new(config)));
         self.plant = Some(plant.clone());
         let stop = self.stop.clone();
+        let stats = self.pace.clone();
+        self.speed = clock.pace();
         let handle = std::thread::Builder::new()
             .name("hil-sim-plant".into())
             .spawn(move || {
-                plant_loop::run(plant, device, socket, clock, stop);
+                plant_loop::run(plant, device, socket, clock, stop, wait_for_host, stats);
                 Ok(())
             })
             .map_err(|e| StartError::Thread("plant", e))?;
@@ -280,6 +295,12 @@ impl Emulator {
             .flash()
             .wear()
             .to_string()
+    }
+
+    /// What the plant's thread measured of the paced clock (`speed=K device_s=.. wall_s=..
+    /// run_speed=.. plant_cpu_s=.. ...`, see [`crate::pace::PaceStats::summary`]); `None` without one.
+    pub fn clock_summary(&self) -> Option<String> {
+        self.speed.map(|k| self.pace.summary(k))
     }
 
     /// Stops the links (removing the symbolic links) and flushes the flash file.

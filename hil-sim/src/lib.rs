@@ -11,6 +11,7 @@ pub mod faults;
 pub mod flash;
 pub mod geometry;
 pub mod in_process;
+pub mod pace;
 pub mod plant;
 pub mod plant_loop;
 pub mod plant_svg;

@@ -15,7 +15,9 @@ use marionette_firmware::Clock;
 use crate::camera::{format_frame, Camera};
 use crate::clock::SimClock;
 use crate::device::SharedDevice;
+use crate::pace::{thread_cpu, HostWait, PaceStats};
 use crate::plant::{Plant, PlantConfig};
+use marionette_firmware::PlayerState;
 
 /// How long the thread sleeps between catch-ups (the plant still steps at its own fixed rate).
 pub const PLANT_PERIOD: Duration = Duration::from_millis(2);
@@ -93,10 +95,10 @@ pub type SharedPlant = Arc<Mutex<Plant>>;
 /// With a [`SimClock::Paced`] clock this thread is the device's time: it moves the clock in 1 ms steps,
 /// `speed` times as fast as the wall clock, and at every step ticks the firmware (so its player emits a
 /// servo frame every 20 ms of device time however fast the clock runs), commands the servos with the PWM
-/// outputs and steps the plant. What bounds the speed is this thread's CPU (about a microsecond per
-/// step) and the host: it must feed the watchdog within 500 ms of device time. When the thread falls
-/// behind it does not catch up in a burst (the host's keep-alives would then be far apart in device
-/// time): time runs slower instead.
+/// outputs and steps the plant. When the thread falls behind it does not catch up in a burst (the host's
+/// keep-alives would then be far apart in device time): time runs slower instead. While a program plays
+/// and the host has gone quiet, time waits for it (at most `wait_for_host` per silence, see
+/// [`crate::pace`]). What it measured goes to `stats`.
 ///
 /// With another clock the thread integrates the plant up to the clock's time every [`PLANT_PERIOD`],
 /// commanding it with the outputs the player last set (the link threads tick the firmware).
@@ -106,6 +108,8 @@ pub fn run(
     mut socket: Option<CameraSocket>,
     clock: SimClock,
     stop: Arc<AtomicBool>,
+    wait_for_host: Duration,
+    stats: Arc<PaceStats>,
 ) {
     let pwm = crate::device::lock(&device).pwm().clone();
     let start_us = clock.now_us();
@@ -126,10 +130,17 @@ pub fn run(
         }
     };
     let pace = clock.pace();
+    let (started, cpu_at_start) = (std::time::Instant::now(), thread_cpu());
+    let mut host = HostWait::new(wait_for_host);
     // Paced: device time `origin_us + (wall since origin) · speed`, the origin moved up when behind.
     let (mut origin, mut origin_us) = (std::time::Instant::now(), clock.now_us());
     while !stop.load(Ordering::SeqCst) {
         std::thread::sleep(PLANT_PERIOD);
+        stats.ran(
+            clock.now_us().saturating_sub(start_us),
+            started.elapsed(),
+            thread_cpu().saturating_sub(cpu_at_start),
+        );
         let mut p = plant.lock().unwrap_or_else(|e| e.into_inner());
         let Some(speed) = pace else {
             let now_s = clock.now_us().saturating_sub(start_us) as f64 / 1e6;
@@ -146,15 +157,31 @@ pub fn run(
         let want = origin_us + (origin.elapsed().as_secs_f64() * speed * 1e6) as u64;
         let now = clock.now_us();
         if want > now + most {
+            stats.fell_behind(want - (now + most));
             (origin, origin_us) = (std::time::Instant::now(), now + most);
         }
         let until = want.min(now + most);
         while clock.now_us() + step_us <= until {
-            clock.advance(step_us);
             {
                 let mut dev = crate::device::lock(&device);
+                let playing =
+                    matches!(dev.firmware().player().state(), PlayerState::Playing { .. });
+                let heard = dev.heard();
+                let now = clock.now_us();
+                if playing {
+                    stats.silence(now.saturating_sub(heard.device_us), heard.wall.elapsed());
+                }
+                if host.hold(playing, now, heard.device_us, &stats) {
+                    // Standing still: the time waited is not owed when the host comes back.
+                    (origin, origin_us) = (std::time::Instant::now(), now);
+                    break;
+                }
+                clock.advance(step_us);
                 if !dev.power().is_cut() {
                     dev.firmware_mut().tick();
+                    if playing && dev.firmware().player().state() == PlayerState::Resting {
+                        stats.watchdog_tripped();
+                    }
                 }
             }
             p.command(&pwm.log().current);

@@ -82,6 +82,9 @@ impl SerialRunner {
         let mut outbox = Outbox(Vec::new());
         {
             let mut dev = lock(device);
+            if !input.is_empty() {
+                dev.heard_host();
+            }
             let power = dev.power().clone();
             if power.is_cut() {
                 self.to_device.clear();
