@@ -202,19 +202,21 @@ impl<'a, T: Transport> DeviceBody<'a, T> {
             Some(fed) => fed,
             None => self.upload_and_play(keyframes, &timing)?,
         };
-        let start = fed.wall;
+        let (start, before) = (fed.wall, fed.camera_ms.unwrap_or(f64::MIN));
 
         let length_ms = timing.iter().map(|&d| d as f64).sum::<f64>() + tail_ms;
         let speed = self.speed.max(1e-3);
         // The camera's time at `start`, estimated from the frame that arrived quickest: the device's
-        // clock runs at most `speed` times the host's, so every frame bounds it from below.
+        // clock runs at most `speed` times the host's, so every frame bounds it from below, and so does
+        // the newest frame that had arrived at `start` (the camera's clock never runs back). A frame's
+        // delay on its way costs `speed` times that in device time; the better bound of the two wins.
         let cam_start = |frames: &[super::camera::CameraFrame]| {
             frames
                 .iter()
                 .map(|f| {
                     f.t_ms as f64 - f.received.duration_since(start).as_secs_f64() * 1000.0 * speed
                 })
-                .fold(f64::MIN, f64::max)
+                .fold(before, f64::max)
         };
         // Until the camera's clock (the device's) says the program is over: a device that runs slower
         // than `speed` (a busy emulator) is waited for. The watchdog is fed every `FEED_MS` of device
