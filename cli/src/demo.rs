@@ -45,10 +45,13 @@ pub struct DemoArgs {
     /// Teach and recall over CAN (the emulated SLCAN adapter) instead of the serial link.
     #[arg(long)]
     can: bool,
-    /// hil-sim's clock runs this many times faster than real time (babbling and performing wait on it).
-    /// 8 leaves the host 62 ms of wall time to feed the device's watchdog, which a machine busy with
-    /// other work still gives it; 16 (31 ms) is faster on an idle machine.
-    #[arg(long, default_value_t = 8.0)]
+    /// hil-sim's clock runs this many times faster than real time (babbling and performing wait on it),
+    /// 1 to 64. Device time waits for a host the machine is slow to schedule (hil-sim
+    /// --wait-for-host-ms), so the host is not late at any speed; 32 makes the robot's time a small part
+    /// of the run (the host's own work is the rest) while the camera frames' delay on a busy machine,
+    /// which costs the babbling's alignment that delay times the speed, stays a few milliseconds of
+    /// device time.
+    #[arg(long, default_value_t = 32.0)]
     speed: f64,
     /// For CI: babble and perform two concepts only, with 12 goals and one practice round.
     #[arg(long)]

@@ -1,9 +1,10 @@
 //! Babbling and performing end to end: `hil-sim --camera` on its ptys, a memory learned from the
 //! bundled relational gestures, `marionette babble` for one concept and `marionette perform --json` for it.
 //!
-//! Babbling in real time takes minutes per concept, so hil-sim's clock runs 4 times faster (`--speed 4`:
-//! the device, its player, the plant and the camera all live on that clock, and the host's motor commands
-//! are told the same), and babbling places 10 temporary goals with one practice round (`--goals`,
+//! Babbling in real time takes minutes per concept, so hil-sim's clock runs 32 times faster (`--speed 32`,
+//! `marionette demo`'s: the device, its player, the plant and the camera all live on that clock, device
+//! time waits for a host the machine is slow to schedule, and the host's motor commands are told the same
+//! speed), and babbling places 10 temporary goals with one practice round (`--goals`,
 //! `--rehearsals`) instead of 40 and 3. Everything else is the same path as a real session.
 //!
 //! Babbling's and practice's programs are played once from the device's RAM: no motor table is uploaded
@@ -24,7 +25,7 @@ use marionette_link::{Client, ClientConfig, Signer};
 use marionette_protocol::TableKind;
 use marionette_tests::{ok, repo_root, start_owned, OwnedSim};
 
-const SPEED: &str = "4";
+const SPEED: &str = "32";
 
 /// The memory of the motor figures (host/src/motor/tests.rs): every relational demo, oracle teacher,
 /// learner seed 7.
@@ -252,15 +253,17 @@ fn flash_wear_of_babbling_one_concept() {
 }
 
 /// A keep-alive that reaches the device after its watchdog's 500 ms of device time fails babbling with the
-/// watchdog error (after the plays' retries), at a high speed and a low one, instead of babbling on with
-/// what the camera saw of strings walking to rest. hil-sim holds bytes to the device back (`--delay-ms` of
-/// wall time: that times `--speed` of device time, 800 ms in both runs).
+/// watchdog error (after the plays' retries), at the demo's speed, a lower one and a low one, instead of
+/// babbling on with what the camera saw of strings walking to rest. hil-sim holds bytes to the device
+/// back (`--delay-ms` of wall time: that times `--speed` of device time, 800 ms in every run); they left
+/// the host on time, so device time does not wait for them (`--wait-for-host-ms` waits only for a host
+/// that is quiet).
 #[test]
 fn a_late_keep_alive_fails_babbling_with_the_watchdog_error() {
     let dir = tempfile::tempdir().unwrap();
     let memory_path = dir.path().join("memory.json");
     learned_memory(&memory_path);
-    for (speed, delay_ms) in [("8", "100"), ("2", "400")] {
+    for (speed, delay_ms) in [("32", "25"), ("8", "100"), ("2", "400")] {
         let camera = dir.path().join(format!("camera-{speed}.sock"));
         let sim = start_owned(&[
             "--camera".as_ref(),
@@ -298,5 +301,107 @@ fn a_late_keep_alive_fails_babbling_with_the_watchdog_error() {
                 && err.contains("watchdog stops a program after 500 ms"),
             "speed {speed}: {err}"
         );
+    }
+}
+
+/// What bounds hil-sim's speed: one concept babbled (12 goals, one practice round) at 8, 16, 32 and 64
+/// times real time, with device time waiting for a quiet host (hil-sim's default) and without
+/// (`--wait-for-host-ms 0`, a board's clock). Prints per run the wall time, the robot time, the plays
+/// repeated after a late feed, whether babbling failed, the load average and hil-sim's `--clock-report`
+/// (how fast device time ran, the plant thread's CPU, the host's longest silence while a program played,
+/// watchdog trips). Minutes of wall time:
+/// `cargo test --release -p marionette-tests --test motor speed_bound -- --ignored --nocapture`
+/// (`MARIONETTE_SPEEDS=8,64` and `MARIONETTE_WAITS=1000` choose the runs).
+#[test]
+#[ignore]
+fn speed_bound_of_babbling_one_concept() {
+    let dir = tempfile::tempdir().unwrap();
+    let memory = learned_memory(&dir.path().join("memory.json"));
+    let list = |name: &str, default: &str| -> Vec<String> {
+        std::env::var(name)
+            .unwrap_or_else(|_| default.into())
+            .split(',')
+            .map(str::to_owned)
+            .collect()
+    };
+    let concept = "tick";
+    let id = memory
+        .concepts
+        .iter()
+        .find(|c| c.name == concept)
+        .unwrap()
+        .id;
+    for wait in list("MARIONETTE_WAITS", "1000,0") {
+        for speed in list("MARIONETTE_SPEEDS", "8,16,32,64") {
+            let camera = dir.path().join("camera.sock");
+            let report = dir.path().join(format!("clock-{speed}-{wait}.txt"));
+            let sim = start_owned(&[
+                "--camera".as_ref(),
+                camera.as_os_str(),
+                "--speed".as_ref(),
+                speed.as_ref(),
+                "--wait-for-host-ms".as_ref(),
+                wait.as_ref(),
+                "--clock-report".as_ref(),
+                report.as_os_str(),
+            ]);
+            let port = sim.serial().display().to_string();
+            let mut client: Client<_> =
+                marionette_link::open(&port, false, ClientConfig::default()).unwrap();
+            client.set_signer(Some(Signer::from_key_file(&sim.key).unwrap()));
+            let camera = CameraClient::connect(camera.to_str().unwrap()).unwrap();
+            let k: f64 = speed.parse().unwrap();
+            let wall = Instant::now();
+            let (outcome, late) = {
+                let mut body = DeviceBody::new(&mut client, &camera, k);
+                let cfg = PlanConfig {
+                    goals: 12,
+                    rehearsals: 1,
+                    ..PlanConfig::default()
+                };
+                let learner = Learner {
+                    memory: memory.clone(),
+                };
+                let mut known = Default::default();
+                let hmm = concept_hmm(&memory, id).unwrap().clone();
+                let outcome =
+                    observe(&mut body, [1500; 8], cfg.babble.rate_hz).and_then(|centre| {
+                        learn_program(
+                            &mut body,
+                            id,
+                            &hmm,
+                            Start {
+                                pose: [1500; 8],
+                                seen: centre,
+                            },
+                            &mut known,
+                            &cfg,
+                            &recognised_by(&learner, id),
+                        )
+                    });
+                (outcome, body.late_feeds)
+            };
+            let wall_s = wall.elapsed().as_secs_f64();
+            let load = std::fs::read_to_string("/proc/loadavg").unwrap_or_default();
+            drop(client);
+            drop(camera);
+            sim.sim.terminate().unwrap();
+            let clock = std::fs::read_to_string(&report).unwrap_or_default();
+            let said = match &outcome {
+                Ok((_, r)) => format!(
+                    "robot {:.0} s ({:.0} babbling, {:.0} practice), {} batches",
+                    r.body_seconds + r.rehearsal_seconds,
+                    r.body_seconds,
+                    r.rehearsal_seconds,
+                    r.batches
+                ),
+                Err(e) => format!("FAILED: {e}"),
+            };
+            eprintln!(
+                "speed {speed} wait {wait} ms: wall {wall_s:.1} s, {said}, {late} plays repeated; load {}\n  {}",
+                load.split_whitespace().take(3).collect::<Vec<_>>().join(" "),
+                clock.trim()
+            );
+        }
     }
 }
