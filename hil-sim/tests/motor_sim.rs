@@ -306,11 +306,16 @@ fn run_mode(learner: &Learner, mode: BodyMode, seed: u64) -> ModeFigures {
         figures.robot_seconds.push(robot);
         let mut guesses = Vec::new();
         let mut worst = 0.0f64;
+        let mut least_margin = f64::INFINITY;
         for _ in 0..5 {
             let p = perform(&mut body, &program, &hmm).unwrap();
-            let guess = learner
-                .recall(&perceive(&p.performed, &learner.memory.features))
-                .map(|r| r.concept);
+            let seen = perceive(&p.performed, &learner.memory.features);
+            let recall = learner.recall(&seen);
+            let guess = recall.as_ref().map(|r| r.concept);
+            if guess == Some(concept.id) {
+                let m = recall.map_or(0.0, |r| r.margin) / seen.len() as f64;
+                least_margin = least_margin.min(m);
+            }
             figures.recognised += usize::from(guess == Some(concept.id));
             figures.total += 1;
             worst = worst.max(p.rms_error_fraction);
@@ -318,7 +323,7 @@ fn run_mode(learner: &Learner, mode: BodyMode, seed: u64) -> ModeFigures {
         }
         figures.worst_rms = figures.worst_rms.max(worst);
         println!(
-            "{mode:?} {:>16}: {:.0} s robot time (babbling {:.0} s: {} goals known, {} probes, {} steps in {} batches, {}/{} goals; practice {:.0} s, {} rounds {:?}); program {} keyframes in {:.1} s; rms_error_fraction max {:.3}; recognised as {:?}; body model {} pairs",
+            "{mode:?} {:>16}: {:.0} s robot time (babbling {:.0} s: {} goals known, {} probes, {} steps in {} batches {}, {}/{} goals; practice {:.0} s, {} rounds {:?}); program {} keyframes in {:.1} s; rms_error_fraction max {:.3}; recognised as {:?} (least margin {:.2} a frame); body model {} pairs",
             concept.name,
             robot,
             report.body_seconds,
@@ -326,6 +331,14 @@ fn run_mode(learner: &Learner, mode: BodyMode, seed: u64) -> ModeFigures {
             report.probes,
             report.steps,
             report.batches,
+            report
+                .goal_batches
+                .iter()
+                .enumerate()
+                .filter(|(_, &b)| b > 0)
+                .map(|(i, b)| format!("{i}:{b}"))
+                .collect::<Vec<_>>()
+                .join(" "),
             report.reached,
             report.goal_errors.len(),
             report.rehearsal_seconds,
@@ -333,12 +346,16 @@ fn run_mode(learner: &Learner, mode: BodyMode, seed: u64) -> ModeFigures {
             report
                 .practice
                 .iter()
-                .map(|(r, e)| format!("{}{:.3}", if *r { "+" } else { "-" }, e))
+                .map(|p| match p.margin {
+                    Some(m) => format!("+{:.3}/{m:.2}", p.rms_error_fraction),
+                    None => format!("-{:.3}", p.rms_error_fraction),
+                })
                 .collect::<Vec<_>>(),
             program.keyframes.len(),
             program.duration().as_secs_f64(),
             worst,
             guesses,
+            least_margin,
             known.pairs.len(),
         );
     }
@@ -369,6 +386,12 @@ fn with_overrides(mut cfg: PlanConfig) -> PlanConfig {
             "confident_candidates" => cfg.babble.confident_candidates = f as usize,
             "lookahead" => cfg.babble.lookahead = f as usize,
             "probe_rounds" => cfg.probe_rounds = f as usize,
+            "practised_margin" => cfg.practised_margin = Some(f).filter(|m| m.is_finite()),
+            "margin_rms_ceiling" => cfg.margin_rms_ceiling = f,
+            "close_margin" => cfg.close_margin = f,
+            "reaim_above_px" => cfg.reaim_above_px = f,
+            "corner_rate_us_per_s" => cfg.corner_rate_us_per_s = Some(f).filter(|r| r.is_finite()),
+            "corner_turn_deg" => cfg.corner_turn_deg = f,
             other => panic!("MOTOR_PLAN: no setting {other}"),
         }
     }

@@ -101,19 +101,31 @@ pub struct BabbleReport {
     pub reached: usize,
     /// Distance to each goal when babbling left it, pixels.
     pub goal_errors: Vec<f64>,
+    /// Batches played for each goal, in goal order.
+    pub goal_batches: Vec<usize>,
     /// Robot time spent playing, seconds.
     pub body_seconds: f64,
     /// Robot time spent practising the program made from it (see `perform::learn_program`), seconds.
     pub rehearsal_seconds: f64,
     /// Practice rounds (re-aims) it took.
     pub practice_rounds: usize,
-    /// Each practice play: whether the learner recognised it as the concept, and its rms_error_fraction.
-    pub practice: Vec<(bool, f64)>,
+    /// Each practice play: what the learner saw in it, and its rms_error_fraction.
+    pub practice: Vec<PracticePlay>,
     /// Goals a known pose reached before any babbling for them (see `body_model`).
     pub known_goals: usize,
     /// Poses of the inverse model of what was known, tried before babbling (in `pairs` and
     /// `body_seconds` too).
     pub probes: usize,
+}
+
+/// One practice play (see `practice`): what the learner saw in it and how close it came.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct PracticePlay {
+    /// The learner's margin per frame over the runner-up concept when it recognised the concept in the
+    /// play, `None` when it saw another concept.
+    pub margin: Option<f64>,
+    /// The play's rms_error_fraction.
+    pub rms_error_fraction: f64,
 }
 
 /// Where the hand is under `pose` (held for a second).
@@ -262,6 +274,7 @@ pub fn babble(
         batches: 0,
         reached: 0,
         goal_errors: Vec::new(),
+        goal_batches: Vec::new(),
         body_seconds: 1.0,
         rehearsal_seconds: 0.0,
         practice_rounds: 0,
@@ -288,6 +301,7 @@ pub fn babble(
                 here = near.xy;
             }
         }
+        let batches_before = report.batches;
         for _ in 0..cfg.max_batches_per_goal {
             let error = dist(here, goal);
             if error <= cfg.tolerance_px {
@@ -361,6 +375,7 @@ pub fn babble(
         let error = dist(here, goal);
         report.reached += usize::from(error <= cfg.tolerance_px);
         report.goal_errors.push(error);
+        report.goal_batches.push(report.batches - batches_before);
         report.kept.push(Pair { xy: here, pose });
         body.babbled(super::BabbleStep::Goal {
             done: i + 1,

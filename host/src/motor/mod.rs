@@ -13,8 +13,12 @@ pub mod figure;
 pub mod mlp;
 pub mod perceive;
 pub mod perform;
+pub mod plan;
+pub mod playback;
+pub mod practice;
 #[cfg(test)]
 mod tests;
+pub mod timing;
 
 use serde::{Deserialize, Serialize};
 
