@@ -180,9 +180,14 @@ mod tests {
             "a narrow margin"
         );
         assert!(
-            play(Some(0.1), 0.02).enough(&by_margin),
+            play(Some(0.3), 0.02).enough(&by_margin),
             "close enough anyway"
         );
+        assert!(
+            !play(Some(0.1), 0.02).enough(&by_margin),
+            "close, but by too narrow a margin"
+        );
+        assert!(play(Some(0.1), 0.02).enough(&by_rms));
         assert!(!play(None, 0.01).enough(&by_margin), "not recognised");
         let narrow_closer = play(Some(0.04), 0.044);
         let wide_farther = play(Some(0.31), 0.047);
