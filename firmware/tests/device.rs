@@ -77,6 +77,7 @@ fn hello_reply_is_the_golden_vector() {
         .map(|b| u8::from_str_radix(b, 16).unwrap())
         .collect();
     assert_eq!(link.outgoing, golden);
+    assert_eq!(dev.capacities(), Capacities::DEFAULT_DEVICE);
 }
 
 #[test]

@@ -41,19 +41,6 @@ fn learned(topology: Topology) -> (Learner, Vec<Demo>) {
     (l, test.into_iter().map(|(_, d)| d).collect())
 }
 
-fn caps() -> Capacities {
-    Capacities {
-        max_models: 64,
-        max_states: 16,
-        max_dim: 4,
-        channels: 8,
-        max_programs: 64,
-        max_model_table: 262_112,
-        max_motor_table: 65_504,
-        max_packet: 1024,
-    }
-}
-
 fn f32_frames(x: &marionette_host::hmm::Sequence) -> Vec<f32> {
     x.as_slice().iter().map(|&v| v as f32).collect()
 }
@@ -70,7 +57,7 @@ fn firmware_f32_scores_of_ergodic_models_agree_with_the_host_and_rank_alike() {
 
 fn agree_and_rank_alike(topology: Topology) {
     let (l, test) = learned(topology);
-    let table = model_table_for(&l.memory, &caps()).unwrap();
+    let table = model_table_for(&l.memory, &Capacities::DEFAULT_DEVICE).unwrap();
     assert!(table.left_out.is_empty());
     let parsed = ModelTable::parse(&table.bytes).unwrap();
     assert_eq!(parsed.len(), l.memory.models.len());
@@ -235,7 +222,7 @@ fn a_table_that_does_not_fit_is_refused_before_sending() {
     let ltm = l.memory.ltm_size();
     let small = Capacities {
         max_models: ltm as u16 + 2,
-        ..caps()
+        ..Capacities::DEFAULT_DEVICE
     };
     let t = model_table_for(&l.memory, &small).unwrap();
     assert_eq!(
@@ -256,7 +243,7 @@ fn a_table_that_does_not_fit_is_refused_before_sending() {
     assert!(newest.iter().all(|id| t.models.contains(id)));
     let too_small = Capacities {
         max_models: ltm as u16 - 1,
-        ..caps()
+        ..Capacities::DEFAULT_DEVICE
     };
     assert!(
         model_table_for(&l.memory, &too_small).is_err(),

@@ -19,16 +19,7 @@ fn hello_reply(version: u16) -> Response {
     Response::Hello(HelloReply {
         protocol_version: version,
         firmware_version: (0, 1, 0),
-        capacities: Capacities {
-            max_models: 64,
-            max_states: 16,
-            max_dim: 4,
-            channels: 8,
-            max_programs: 64,
-            max_model_table: 262_112,
-            max_motor_table: 65_504,
-            max_packet: 1024,
-        },
+        capacities: Capacities::DEFAULT_DEVICE,
     })
 }
 

@@ -172,6 +172,22 @@ pub struct Capacities {
     pub max_packet: u16,
 }
 
+impl Capacities {
+    /// What the firmware reports with its default storage layout (`StorageLayout::DEFAULT`, as hil-sim
+    /// runs it; the golden hello reply): 64 models of up to 16 states in 4 dimensions, 8 servo channels,
+    /// 64 motor programs, model tables up to 262,112 bytes, motor tables up to 65,504, packets up to 1024.
+    pub const DEFAULT_DEVICE: Capacities = Capacities {
+        max_models: 64,
+        max_states: 16,
+        max_dim: 4,
+        channels: 8,
+        max_programs: 64,
+        max_model_table: 262_112,
+        max_motor_table: 65_504,
+        max_packet: 1024,
+    };
+}
+
 /// Which table a request is about.
 #[derive(Serialize, Deserialize, Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub enum TableKind {

@@ -17,21 +17,12 @@ fn hex(name: &str) -> Vec<u8> {
         .collect()
 }
 
-/// The capacities of the default firmware build (`marionette-firmware`'s `DEFAULT_CAPACITIES`).
+/// The hello reply of the default firmware build (its capacities: `Capacities::DEFAULT_DEVICE`).
 pub fn device_reply() -> Response {
     Response::Hello(HelloReply {
         protocol_version: 3,
         firmware_version: (0, 1, 0),
-        capacities: Capacities {
-            max_models: 64,
-            max_states: 16,
-            max_dim: 4,
-            channels: 8,
-            max_programs: 64,
-            max_model_table: 262_112,
-            max_motor_table: 65_504,
-            max_packet: 1024,
-        },
+        capacities: Capacities::DEFAULT_DEVICE,
     })
 }
 
