@@ -15,12 +15,13 @@ use std::time::{Duration, Instant};
 
 use marionette_host::data::{self, FeatureConfig};
 use marionette_host::learner::{Learner, LearnerConfig, Memory, OracleTeacher};
-use marionette_host::motor::babble::observe;
+use marionette_host::motor::babble::{observe, BabbleReport};
 use marionette_host::motor::camera::CameraClient;
 use marionette_host::motor::device_body::DeviceBody;
 use marionette_host::motor::perform::{
     concept_hmm, learn_program, recognised_by, PlanConfig, Start,
 };
+use marionette_host::motor::{MotorError, MotorProgram};
 use marionette_link::{Client, ClientConfig, Signer};
 use marionette_protocol::TableKind;
 use marionette_tests::{ok, repo_root, start_owned, OwnedSim};
@@ -150,6 +151,48 @@ fn babble_then_perform_one_concept_through_hil_sim() {
     assert!(erased <= 2, "{erased} sectors erased");
 }
 
+/// A client of `sim` that signs with its key.
+fn signed_client(sim: &OwnedSim) -> Client<marionette_link::AnyTransport> {
+    let port = sim.serial().display().to_string();
+    let mut client = marionette_link::open(&port, false, ClientConfig::default()).unwrap();
+    client.set_signer(Some(Signer::from_key_file(&sim.key).unwrap()));
+    client
+}
+
+/// Babbles for `concept` of `memory` from the rest pose, as `marionette babble` does.
+fn babble_one(
+    body: &mut DeviceBody<'_, marionette_link::AnyTransport>,
+    memory: &Memory,
+    concept: &str,
+    cfg: &PlanConfig,
+) -> Result<(MotorProgram, BabbleReport), MotorError> {
+    let id = memory
+        .concepts
+        .iter()
+        .find(|c| c.name == concept)
+        .expect("the concept is in the memory")
+        .id;
+    let rest = [1500; 8];
+    let centre = observe(body, rest, cfg.babble.rate_hz)?;
+    let learner = Learner {
+        memory: memory.clone(),
+    };
+    let hmm = concept_hmm(memory, id).unwrap().clone();
+    let recognised = recognised_by(&learner, id);
+    learn_program(
+        body,
+        id,
+        &hmm,
+        Start {
+            pose: rest,
+            seen: centre,
+        },
+        &mut Default::default(),
+        cfg,
+        &recognised,
+    )
+}
+
 /// The device's active motor table (sequence, length), asked unsigned (`TableStatus` is open).
 fn motor_table_of(sim: &OwnedSim) -> Option<(u32, u32)> {
     let port = sim.serial().display().to_string();
@@ -192,42 +235,14 @@ fn flash_wear_of_babbling_one_concept() {
                 "--flash-report".as_ref(),
                 report.as_os_str(),
             ]);
-            let id = memory
-                .concepts
-                .iter()
-                .find(|c| c.name == concept)
-                .unwrap()
-                .id;
-            let port = sim.serial().display().to_string();
-            let link = marionette_link::open(&port, false, ClientConfig::default()).unwrap();
-            let mut client: Client<_> = link;
-            client.set_signer(Some(Signer::from_key_file(&sim.key).unwrap()));
+            let mut client = signed_client(&sim);
             let camera = CameraClient::connect(camera.to_str().unwrap()).unwrap();
             let (plays, uploads) = {
                 let mut body = DeviceBody::new(&mut client, &camera, 8.0);
                 body.via_flash = via_flash;
-                let cfg = PlanConfig::default();
-                let rest = [1500; 8];
-                let centre = observe(&mut body, rest, cfg.babble.rate_hz).unwrap();
-                let learner = Learner {
-                    memory: memory.clone(),
-                };
-                let mut known = Default::default();
-                let hmm = concept_hmm(&memory, id).unwrap().clone();
                 let wall = Instant::now();
-                let (_, r) = learn_program(
-                    &mut body,
-                    id,
-                    &hmm,
-                    Start {
-                        pose: rest,
-                        seen: centre,
-                    },
-                    &mut known,
-                    &cfg,
-                    &recognised_by(&learner, id),
-                )
-                .unwrap();
+                let (_, r) =
+                    babble_one(&mut body, &memory, concept, &PlanConfig::default()).unwrap();
                 eprintln!(
                     "{concept}: {} batches, {} practice rounds, {:.0} s wall",
                     r.batches,
@@ -324,13 +339,6 @@ fn speed_bound_of_babbling_one_concept() {
             .map(str::to_owned)
             .collect()
     };
-    let concept = "tick";
-    let id = memory
-        .concepts
-        .iter()
-        .find(|c| c.name == concept)
-        .unwrap()
-        .id;
     for wait in list("MARIONETTE_WAITS", "1000,0") {
         for speed in list("MARIONETTE_SPEEDS", "8,16,32,64") {
             let camera = dir.path().join("camera.sock");
@@ -345,10 +353,7 @@ fn speed_bound_of_babbling_one_concept() {
                 "--clock-report".as_ref(),
                 report.as_os_str(),
             ]);
-            let port = sim.serial().display().to_string();
-            let mut client: Client<_> =
-                marionette_link::open(&port, false, ClientConfig::default()).unwrap();
-            client.set_signer(Some(Signer::from_key_file(&sim.key).unwrap()));
+            let mut client = signed_client(&sim);
             let camera = CameraClient::connect(camera.to_str().unwrap()).unwrap();
             let k: f64 = speed.parse().unwrap();
             let wall = Instant::now();
@@ -359,26 +364,7 @@ fn speed_bound_of_babbling_one_concept() {
                     rehearsals: 1,
                     ..PlanConfig::default()
                 };
-                let learner = Learner {
-                    memory: memory.clone(),
-                };
-                let mut known = Default::default();
-                let hmm = concept_hmm(&memory, id).unwrap().clone();
-                let outcome =
-                    observe(&mut body, [1500; 8], cfg.babble.rate_hz).and_then(|centre| {
-                        learn_program(
-                            &mut body,
-                            id,
-                            &hmm,
-                            Start {
-                                pose: [1500; 8],
-                                seen: centre,
-                            },
-                            &mut known,
-                            &cfg,
-                            &recognised_by(&learner, id),
-                        )
-                    });
+                let outcome = babble_one(&mut body, &memory, "tick", &cfg);
                 (outcome, body.late_feeds)
             };
             let wall_s = wall.elapsed().as_secs_f64();
