@@ -243,13 +243,7 @@ fn teach_with_reject_asks_if_a_rejected_demo_is_new_and_a_resume_replays_the_ans
     );
     let said = String::from_utf8_lossy(&out.stdout).to_string();
     let entries = last_session(&journal);
-    let asked: Vec<(usize, bool)> = entries
-        .iter()
-        .filter_map(|e| match e {
-            Entry::Unknown { demo, new } => Some((*demo, *new)),
-            _ => None,
-        })
-        .collect();
+    let asked: Vec<(usize, bool)> = entries.iter().filter_map(Entry::unknown).collect();
     let new_ones: Vec<usize> = asked.iter().filter(|a| a.1).map(|a| a.0).collect();
     // Concepts made after the question (the oracle says new only of a meaning it does not know) cost no
     // punishment; a new concept's first demo the device did not reject is searched as before.

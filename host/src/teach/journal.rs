@@ -85,6 +85,16 @@ pub enum Entry {
     },
 }
 
+impl Entry {
+    /// An `Unknown` entry's demo and answer (new concept or not); `None` for the others.
+    pub fn unknown(&self) -> Option<(usize, bool)> {
+        match self {
+            Entry::Unknown { demo, new } => Some((*demo, *new)),
+            _ => None,
+        }
+    }
+}
+
 /// An append-only journal file.
 pub struct Journal {
     file: File,

@@ -389,13 +389,7 @@ fn a_rejecting_session_asks_if_a_rejected_demo_is_new_and_a_resume_replays_the_a
     let path = dir.path().join("m.json");
     let whole = live_rejecting(&path, Start::Fresh, &demos, &mut teacher(None, false, None));
     let entries = Journal::read(&Journal::path_for(&path)).unwrap();
-    let asked: Vec<(usize, bool)> = entries
-        .iter()
-        .filter_map(|e| match e {
-            Entry::Unknown { demo, new } => Some((*demo, *new)),
-            _ => None,
-        })
-        .collect();
+    let asked: Vec<(usize, bool)> = entries.iter().filter_map(Entry::unknown).collect();
     let punished = |k: usize| {
         entries
             .iter()
