@@ -319,16 +319,7 @@ mod tests {
         use marionette_protocol::table::ModelTable;
         let mut rng = ChaCha8Rng::seed_from_u64(7);
         let mut l = taught(&mut rng);
-        let caps = Capacities {
-            max_models: 64,
-            max_states: 16,
-            max_dim: 4,
-            channels: 8,
-            max_programs: 64,
-            max_model_table: 262_112,
-            max_motor_table: 65_504,
-            max_packet: 1024,
-        };
+        let caps = Capacities::DEFAULT_DEVICE;
         // Without rejection: no flag, every threshold -inf.
         let plain = crate::tables::model_table_for(&l.memory, &caps).unwrap();
         let t = ModelTable::parse(&plain.bytes).unwrap();
